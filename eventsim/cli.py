@@ -1,0 +1,39 @@
+"""The ``eventsim`` command: a thin shell over the stages' library functions."""
+
+import logging
+import sys
+
+import click
+
+from eventsim import __version__
+from eventsim.errors import EventsimError
+
+__all__ = ["main"]
+
+
+class _Group(click.Group):
+    """Turns an EventsimError into one line on stderr and exit status 2, without a traceback."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except EventsimError as exc:
+            click.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+
+
+@click.group(cls=_Group)
+@click.version_option(__version__, prog_name="eventsim")
+@click.option("-v", "--verbose", is_flag=True, help="Log debug messages.")
+def main(verbose: bool) -> None:
+    """Generate an EventScape-like synthetic event-camera dataset with MuJoCo."""
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+
+
+def _register() -> None:
+    from eventsim.render.command import render
+
+    main.add_command(render)
+
+
+_register()

@@ -1,0 +1,104 @@
+"""``dataset.json``: the manifest of a dataset folder (docs/FORMAT.md).
+
+It lists every sequence with its town, split and seed, the configuration each stage ran with, and
+for every file its size and sha256. Only the parent process of a command writes it, after each
+finished sequence, always to a temporary name first and then renamed, so a crash never leaves a
+half-written manifest.
+"""
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from eventsim.errors import FormatError
+
+__all__ = [
+    "MANIFEST_NAME",
+    "MANIFEST_FORMAT",
+    "file_digest",
+    "load_manifest",
+    "save_manifest",
+    "record_file",
+    "sequence_key",
+    "atomic_write_bytes",
+]
+
+MANIFEST_NAME = "dataset.json"
+MANIFEST_FORMAT = "eventsim-dataset/1"
+_CHUNK = 1 << 20
+
+
+def sequence_key(town: int, index: int) -> str:
+    """Folder of a sequence relative to the dataset root, e.g. ``town01/seq_0003``."""
+    return f"town{town:02d}/seq_{index:04d}"
+
+
+def file_digest(path: Path) -> dict[str, Any]:
+    """Size in bytes and sha256 of a file, or of a directory tree (a zarr store).
+
+    A directory's digest hashes each file's relative path and contents in sorted order, so it
+    is independent of the order the file system lists them in.
+    """
+    path = Path(path)
+    if path.is_file():
+        files = [path]
+    elif path.is_dir():
+        files = sorted(p for p in path.rglob("*") if p.is_file())
+    else:
+        raise FormatError(f"{path}: does not exist")
+    digest = hashlib.sha256()
+    size = 0
+    for f in files:
+        if f != path:
+            digest.update(f.relative_to(path).as_posix().encode() + b"\0")
+        with open(f, "rb") as fh:
+            while block := fh.read(_CHUNK):
+                digest.update(block)
+                size += len(block)
+    return {"size": size, "sha256": digest.hexdigest()}
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_manifest(root: Path) -> dict[str, Any]:
+    """The manifest of ``root``, or a new empty one if the folder has none yet."""
+    path = Path(root) / MANIFEST_NAME
+    if not path.exists():
+        return {"format": MANIFEST_FORMAT, "configs": {}, "sequences": {}}
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FormatError(f"{path}: not a JSON file ({exc}); move it away or delete it") from exc
+    if not isinstance(manifest, dict) or manifest.get("format") != MANIFEST_FORMAT:
+        raise FormatError(f"{path}: not an eventsim manifest (expected format {MANIFEST_FORMAT!r})")
+    return manifest
+
+
+def save_manifest(root: Path, manifest: dict[str, Any]) -> None:
+    """Write the manifest atomically."""
+    from eventsim import __version__
+
+    manifest["generator_version"] = __version__
+    atomic_write_bytes(Path(root) / MANIFEST_NAME, (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+
+
+def record_file(manifest: dict[str, Any], root: Path, key: str, name: str, entry: dict[str, Any]) -> None:
+    """Add or replace the digest of file ``name`` of sequence ``key`` and the sequence's fields in ``entry``.
+
+    ``entry`` holds the sequence's own fields (town, index, split, seed...); the digest of
+    ``root/key/name`` is computed here.
+    """
+    seq = manifest["sequences"].setdefault(key, {"files": {}})
+    seq.update(entry)
+    seq.setdefault("files", {})[name] = file_digest(Path(root) / key / name)

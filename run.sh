@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# One entry point for a fresh Debian/Ubuntu machine: installs what is missing, then
+#   ./run.sh demo   renders a small default dataset and converts it to events
+#   ./run.sh test   runs the test suite (what CI runs, through .ci/run)
+set -euo pipefail
+cd "$(dirname "$0")"
+VENV=.venv
+PY=${PYTHON:-python3}
+
+ensure_system() {
+  # Off-screen OpenGL through Mesa (EGL + llvmpipe; OSMesa as the fallback), and ffmpeg-free video through OpenCV.
+  local pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6)
+  local missing=()
+  for p in "${pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+  if ((${#missing[@]})); then
+    local sudo=""; [ "$(id -u)" = 0 ] || sudo=sudo
+    echo "installing system packages: ${missing[*]}"
+    $sudo apt-get update -qq && $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  fi
+}
+
+ensure_python() {
+  local stamp=$VENV/.installed
+  if [ -f "$stamp" ] && [ "$stamp" -nt pyproject.toml ]; then return; fi
+  [ -x $VENV/bin/python ] || $PY -m venv $VENV
+  local torch_src=()
+  # torch==2.13.0 for the CPU: from a local wheel where the machine has one, else from PyTorch's CPU index
+  # (PyPI's default Linux wheel is a multi-GB CUDA build).
+  ls "${PIP_FIND_LINKS:-/nonexistent}"/torch-2.13.0* >/dev/null 2>&1 || torch_src=(--extra-index-url https://download.pytorch.org/whl/cpu)
+  $VENV/bin/pip install -q "${torch_src[@]}" torch==2.13.0
+  $VENV/bin/pip install -q -e ".[test]"
+  touch "$stamp"
+}
+
+cmd=${1:-demo}
+shift || true
+ensure_system
+ensure_python
+case "$cmd" in
+  demo)
+    $VENV/bin/eventsim render --town 1 --sequences 2 --seconds 2 --out DATA "$@"
+    $VENV/bin/eventsim render --town 5 --sequences 2 --seconds 2 --out DATA "$@"
+    ;;
+  test)
+    $VENV/bin/python -m pytest -q "$@"
+    ;;
+  *)
+    echo "usage: ./run.sh demo|test" >&2; exit 2 ;;
+esac
