@@ -34,6 +34,17 @@ def _register() -> None:
     from eventsim.render.command import render
 
     main.add_command(render)
+    from eventsim.convert.command import convert
+
+    main.add_command(convert)
+    from eventsim.tools.commands import export, info, validate, view
+
+    for command in (info, validate, export, view):
+        main.add_command(command)
 
 
 _register()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,266 @@
+"""Off-screen rendering of one camera: gray frames at the render rate, labels at the label rate.
+
+:class:`CameraRenderer` owns a GL context, a MuJoCo scene and a render context for one model
+and one camera. It takes the simulation state per call and returns numpy arrays:
+
+- :meth:`CameraRenderer.gray` — one lit pass, RGB read back and converted to gray (the 500 Hz
+  path: nothing else is rendered or read).
+- :meth:`CameraRenderer.labels` — the lit pass with its depth buffer (rgb, metric z-depth), then
+  one flat segmentation pass for per-pixel geom ids, mapped to class ids.
+
+MuJoCo draws every geom of the scene whether the camera sees it or not, and llvmpipe's cost grows
+with the number of geoms drawn, so static geoms are culled per frame against the camera's view
+frustum (exact: a geom whose bounding sphere misses the frustum covers no pixel) and beyond
+``view_distance_m`` (hidden behind fog; visible if fog is thin, hence a parameter).
+"""
+
+from dataclasses import dataclass
+
+import cv2
+import mujoco
+import numpy as np
+
+from eventsim.errors import ConfigError
+
+__all__ = ["CameraRenderer", "Intrinsics", "intrinsics_of", "gray_of_rgb"]
+
+# MuJoCo's highest geom group; the culled geoms are moved there and the group is switched off.
+_HIDDEN_GROUP = mujoco.mjNGROUP - 1
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics in pixels; (0, 0) is the centre of the top-left pixel's corner."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    def to_dict(self) -> dict:
+        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
+
+
+def intrinsics_of(model: mujoco.MjModel, camera_id: int, width: int, height: int) -> Intrinsics:
+    """Intrinsics of a MuJoCo camera rendered at width x height.
+
+    MuJoCo's perspective camera has square pixels, a vertical field of view ``cam_fovy`` and the
+    principal point at the image centre (scenes never set ``principalpixel``).
+    """
+    fovy = np.deg2rad(model.cam_fovy[camera_id])
+    f = (height / 2.0) / np.tan(fovy / 2.0)
+    return Intrinsics(width=width, height=height, fx=float(f), fy=float(f), cx=width / 2.0, cy=height / 2.0)
+
+
+def gray_of_rgb(rgb: np.ndarray) -> np.ndarray:
+    """Gray = 0.299 R + 0.587 G + 0.114 B, rounded, for (..., 3) uint8 RGB (OpenCV's fixed-point BT.601)."""
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+
+
+class CameraRenderer:
+    """Renders one camera of a model off-screen. Use as a context manager, or call :meth:`close`.
+
+    Args:
+        model: the compiled model; its off-screen buffer must be at least width x height.
+        camera: name of the camera to render.
+        width, height: image size in pixels.
+        max_depth_m: depth of the sky and the clip value for anything farther.
+        class_of_geom: (ngeom,) uint8 semantic class of each geom.
+        sky_class: class id of pixels that show no geom.
+        view_distance_m: static geoms whose bounding sphere lies entirely farther than this are
+            not drawn; None draws everything in the frustum.
+        fog: turn on MuJoCo's fog (the scene's visual/map fog range).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        camera: str,
+        width: int,
+        height: int,
+        *,
+        max_depth_m: float,
+        class_of_geom: np.ndarray,
+        sky_class: int,
+        view_distance_m: float | None = None,
+        fog: bool = True,
+    ):
+        self._gl = None
+        self._context = None
+        buf_w, buf_h = model.vis.global_.offwidth, model.vis.global_.offheight
+        if width > buf_w or height > buf_h:
+            raise ConfigError(
+                f"image {width}x{height} exceeds the model's off-screen buffer {buf_w}x{buf_h}: "
+                "set spec.visual.global_.offwidth/offheight when building the scene"
+            )
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam_id < 0:
+            raise ConfigError(f"the model has no camera named {camera!r}")
+        if len(class_of_geom) != model.ngeom:
+            raise ConfigError(f"class_of_geom has {len(class_of_geom)} entries, the model {model.ngeom} geoms")
+        self.model = model
+        self.width, self.height = int(width), int(height)
+        self.intrinsics = intrinsics_of(model, cam_id, self.width, self.height)
+        self.max_depth_m = float(max_depth_m)
+        extent = model.stat.extent
+        self._near = model.vis.map.znear * extent
+        self._far = model.vis.map.zfar * extent
+        if self._far < 1.4 * self.max_depth_m:
+            # The skybox is drawn at 0.55-0.7 x far and overwrites any geometry behind it in RGB.
+            raise ConfigError(
+                f"camera far plane {self._far:.0f} m is too close for max depth {self.max_depth_m:.0f} m: "
+                "set visual.map.zfar * stat.extent to at least 1.4 x max depth"
+            )
+        self._class_lut = np.append(np.asarray(class_of_geom, dtype=np.uint8), np.uint8(sky_class))
+
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = cam_id
+        self._cam_id = cam_id
+        self._option = mujoco.MjvOption()
+        self._option.geomgroup[_HIDDEN_GROUP] = 0
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = bool(fog)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+
+        self._base_group = model.geom_group.copy()
+        if np.any(self._base_group == _HIDDEN_GROUP):
+            raise ConfigError(f"geom group {_HIDDEN_GROUP} is reserved for culling; the scene must not use it")
+        # Only geoms fixed to the world can be culled from precomputed centres; planes (rbound 0) never.
+        self._cullable = np.flatnonzero((model.geom_bodyid == 0) & (model.geom_rbound > 0))
+        self._view_distance_m = view_distance_m
+        self._frustum_normals = _frustum_normals_camera_frame(self.intrinsics)
+
+        self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._depth = np.empty((self.height, self.width), dtype=np.float32)
+
+        self._gl = mujoco.GLContext(self.width, self.height)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+    # --- lifetime -------------------------------------------------------------------------
+
+    def __enter__(self) -> "CameraRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Free the GL resources; safe to call twice."""
+        if self._context is not None:
+            self._context.free()
+            self._context = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+        if hasattr(self, "_base_group"):
+            self.model.geom_group[:] = self._base_group
+
+    @property
+    def drawn_geoms(self) -> int:
+        """Geoms drawn in the last frame, after culling."""
+        return self._scene.ngeom
+
+    # --- per frame ------------------------------------------------------------------------
+
+    def gray(self, data: mujoco.MjData) -> np.ndarray:
+        """(H, W) uint8 gray frame of the current state (one lit pass, RGB read back only)."""
+        self._update(data)
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+        return gray_of_rgb(self._rgb)[::-1].copy()
+
+    def labels(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8 of the current state.
+
+        Depth is the distance along the optical axis, from the lit pass's depth buffer; pixels
+        showing no geom (the sky) and anything beyond ``max_depth_m`` read exactly ``max_depth_m``.
+        """
+        self._update(data)
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._context)
+        rgb = self._rgb[::-1].copy()
+        depth = self._metric_depth(self._depth[::-1])
+        geom = self._segment()
+        semantic = self._class_lut[geom]
+        depth[geom == self.model.ngeom] = self.max_depth_m
+        return rgb, depth, semantic
+
+    # --- internals ------------------------------------------------------------------------
+
+    def _update(self, data: mujoco.MjData) -> None:
+        if self._context is None:
+            raise RuntimeError("CameraRenderer is closed")
+        self._cull(data)
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+
+    def _cull(self, data: mujoco.MjData) -> None:
+        idx = self._cullable
+        if idx.size == 0:
+            return
+        pos = data.cam_xpos[self._cam_id]
+        rot = data.cam_xmat[self._cam_id].reshape(3, 3)
+        rel = data.geom_xpos[idx] - pos
+        radius = self.model.geom_rbound[idx]
+        # Camera frame: x right, y up, looking along -z. A sphere is outside if it lies entirely
+        # on the outer side of any frustum plane through the camera centre.
+        outside = np.any(rel @ (rot @ self._frustum_normals.T) > radius[:, None], axis=1)
+        if self._view_distance_m is not None:
+            outside |= np.einsum("ij,ij->i", rel, rel) > (self._view_distance_m + radius) ** 2
+        groups = self._base_group[idx].copy()
+        groups[outside] = _HIDDEN_GROUP
+        self.model.geom_group[idx] = groups
+
+    def _metric_depth(self, buffer: np.ndarray) -> np.ndarray:
+        # Reversed-Z buffer (1 at near, 0 at far) back to metres. The coefficients are computed in
+        # float32 exactly as MuJoCo's own Renderer does: the GL pipeline builds its projection in
+        # float32 with the same cancellation, so float64 coefficients would be off by ~5e-5 relative
+        # at 100 m (measured against a wall at known distance, tests/test_render_geometry.py).
+        zfar, znear = np.float32(self._far), np.float32(self._near)
+        c = np.float32(-0.5) * (-(zfar + znear) / (zfar - znear)) - np.float32(0.5)
+        d = np.float32(-0.5) * (-(np.float32(2) * zfar * znear) / (zfar - znear))
+        depth = d / (buffer.astype(np.float64) + c)
+        return np.minimum(depth, self.max_depth_m).astype(np.float32)
+
+    def _segment(self) -> np.ndarray:
+        """(H, W) int geom id per pixel, ``ngeom`` where no geom is drawn."""
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            mujoco.mjr_render(self._rect, self._scene, self._context)
+        finally:
+            flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = False
+            flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = False
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+        code = self._rgb[::-1].astype(np.int32)
+        segid = code[..., 0] | (code[..., 1] << 8) | (code[..., 2] << 16)  # segid + 1; 0 = nothing drawn
+        # The scene's geoms change every frame (culling, moving objects), so the table is rebuilt;
+        # only label frames (25 Hz) pay for it.
+        lut = np.full(self._scene.ngeom + 2, self.model.ngeom, dtype=np.int32)
+        for g in self._scene.geoms[: self._scene.ngeom]:
+            if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lut[g.segid + 1] = g.objid
+        return lut[np.minimum(segid, len(lut) - 1)]
+
+
+def _frustum_normals_camera_frame(k: Intrinsics) -> np.ndarray:
+    """(4, 3) outward unit normals of the left, right, bottom and top frustum planes, camera frame."""
+    half_w = np.arctan(k.width / 2.0 / k.fx)
+    half_h = np.arctan(k.height / 2.0 / k.fy)
+    cw, sw, ch, sh = np.cos(half_w), np.sin(half_w), np.cos(half_h), np.sin(half_h)
+    return np.array(
+        [
+            [-cw, 0.0, sw],  # left
+            [cw, 0.0, sw],  # right
+            [0.0, -ch, sh],  # bottom
+            [0.0, ch, sh],  # top
+        ]
+    )

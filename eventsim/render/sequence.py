@@ -1,0 +1,110 @@
+"""Rendering one sequence: build the town, drive the ego car at the physics rate, render, write.
+
+:func:`render_sequence` is the per-sequence task that ``eventsim render`` runs in a worker
+process (or in the command's own process with one worker). Its output depends on its arguments
+alone: the seed comes from (master seed, town, index), never from the worker or the order.
+"""
+
+import logging
+import platform
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+import scenes
+from eventsim import __version__
+from eventsim.formats.manifest import sequence_key
+from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter
+from eventsim.parallel import Progress
+from eventsim.render.config import RenderConfig
+from eventsim.render.renderer import CameraRenderer, gray_of_rgb
+from eventsim.seeds import sequence_seed
+
+__all__ = ["render_sequence", "sequence_attrs", "EGO_CAMERA"]
+
+log = logging.getLogger(__name__)
+
+EGO_CAMERA = "ego_cam"
+
+
+def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split: str, config: RenderConfig,
+                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene") -> dict[str, Any]:
+    """The group attributes of render.zarr: provenance, clocks, camera and classes."""
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
+    camera = renderer.intrinsics.to_dict()
+    camera.update(
+        hfov_deg=config.hfov_deg,
+        # MuJoCo's camera frame (x right, y up, looking along -z) in the ego body's frame, the
+        # frame of vehicle/position and vehicle/quat_wxyz.
+        pose_in_vehicle={"pos_m": model.cam_pos[cam].tolist(), "quat_wxyz": model.cam_quat[cam].tolist(),
+                         "convention": "mujoco: x right, y up, optical axis -z"},
+    )
+    return {
+        "town": town,
+        "sequence": index,
+        "split": split,
+        "seed": seed,
+        "master_seed": master_seed,
+        "render_rate_hz": config.rate_hz,
+        "label_rate_hz": config.label_rate_hz,
+        "physics_rate_hz": config.physics_rate_hz,
+        "camera": camera,
+        "max_depth_m": config.max_depth_m,
+        "classes": {str(k): v for k, v in scenes.CLASSES.items()},
+        "weather": scene.weather,
+        "scene": scene.meta,
+        "generator_version": __version__,
+        "mujoco_version": mujoco.__version__,
+        "machine": platform.machine(),
+        "config": config.to_dict(),
+    }
+
+
+def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
+                    progress: Progress | None = None) -> dict[str, Any]:
+    """Render sequence ``index`` of ``town`` into ``root/townNN/seq_NNNN/render.zarr``.
+
+    Returns the sequence's manifest entry (town, index, split, seeds, config). The store is
+    written under a temporary name and renamed when complete.
+    """
+    cfg = RenderConfig.from_dict(config)
+    seed = sequence_seed(master_seed, town, index)
+    split = scenes.town_split(town, index)
+    camera = scenes.CameraConfig(width=cfg.width, height=cfg.height, hfov_deg=cfg.hfov_deg)
+    scene = scenes.build_scene(town, seed=seed, camera=camera, split=split)
+    model = scene.compile()
+    model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
+    data = mujoco.MjData(model)
+    driver = scene.make_driver(model, data, np.random.default_rng(seed))
+    driver.reset()
+    class_of_geom = model.geom_user[:, 0].astype(np.uint8)
+
+    out = Path(root) / sequence_key(town, index) / RENDER_NAME
+    with CameraRenderer(model, EGO_CAMERA, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m,
+                        class_of_geom=class_of_geom, sky_class=scenes.SKY_CLASS,
+                        view_distance_m=cfg.view_distance_m) as renderer:
+        attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
+                               config=cfg, model=model, renderer=renderer, scene=scene)
+        with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
+                          n_vehicle=cfg.n_vehicle, attrs=attrs) as writer:
+            for step in range(cfg.n_vehicle):
+                if step:
+                    driver.step()
+                t_us = step * cfg.step_us
+                writer.add_vehicle(t_us, driver.vehicle_state())
+                if step % cfg.steps_per_frame:
+                    continue
+                if (step // cfg.steps_per_frame) % cfg.frames_per_label == 0:
+                    rgb, depth, semantic = renderer.labels(data)
+                    writer.add_label(t_us, rgb, depth, semantic)
+                    gray = gray_of_rgb(rgb)
+                else:
+                    gray = renderer.gray(data)
+                writer.add_frame(t_us, gray)
+                if progress is not None:
+                    progress(1)
+    log.debug("rendered %s", out)
+    return {"town": town, "index": index, "split": split, "seed": seed, "master_seed": master_seed,
+            "render_config": cfg.to_dict()}

@@ -1,0 +1,59 @@
+"""`eventsim render`: every bad argument stops with one clear message and writes nothing."""
+
+import ctypes.util
+
+import pytest
+from click.testing import CliRunner
+
+import eventsim.gl
+from eventsim.cli import main
+from eventsim.errors import GLUnavailableError
+
+
+def _run(*args):
+    return CliRunner().invoke(main, ["render", *args])
+
+
+def test_unknown_town_names_the_valid_ones(tmp_path):
+    res = _run("--town", "4", "--out", str(tmp_path / "d"))
+    assert res.exit_code == 2
+    assert "unknown town 4" in res.output and "1, 2, 3, 5" in res.output
+    assert not (tmp_path / "d" / "town04").exists()
+
+
+@pytest.mark.parametrize("seconds", ["0", "-1"])
+def test_non_positive_duration(tmp_path, seconds):
+    res = _run("--town", "1", "--seconds", seconds, "--out", str(tmp_path / "d"))
+    assert res.exit_code == 2 and "--seconds must be > 0" in res.output
+    assert not (tmp_path / "d").exists()
+
+
+def test_unwritable_output_folder(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    res = _run("--town", "1", "--seconds", "1", "--out", str(blocker / "sub"))
+    assert res.exit_code == 2 and "not writable" in res.output and str(blocker / "sub") in res.output
+
+
+def test_bad_rates_and_resolution(tmp_path):
+    res = _run("--town", "1", "--rate", "300", "--out", str(tmp_path))
+    assert res.exit_code == 2 and "--rate must divide" in res.output
+    res = _run("--town", "1", "--label-rate", "7", "--out", str(tmp_path))
+    assert res.exit_code == 2 and "--label-rate must divide" in res.output
+    res = _run("--town", "1", "--resolution", "512by256", "--out", str(tmp_path))
+    assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output
+
+
+def test_no_gl_names_the_packages(tmp_path, monkeypatch):
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    with pytest.raises(GLUnavailableError, match="apt-get install"):
+        eventsim.gl.configure_gl()
+
+    def no_gl():
+        raise GLUnavailableError("no off-screen OpenGL library found: " + eventsim.gl.GL_PACKAGES_HINT)
+
+    monkeypatch.setattr(eventsim.gl, "check_gl", no_gl)
+    res = _run("--town", "1", "--seconds", "1", "--out", str(tmp_path / "d"))
+    assert res.exit_code == 2 and "libegl1" in res.output and "libosmesa6" in res.output
+    assert not list((tmp_path / "d").glob("town*"))

@@ -1,0 +1,107 @@
+"""The renderer against known geometry: z-depth, intrinsics, semantic ids, sky, culling."""
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import needs_gl
+from render_scenes import wall_scene
+
+from eventsim.errors import ConfigError
+from eventsim.render.renderer import CameraRenderer, gray_of_rgb
+
+pytestmark = needs_gl
+
+SKY = 13
+
+
+def _labels(model, classes, width, height, **kw):
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with CameraRenderer(model, "cam", width, height, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY, **kw) as r:
+        return r, (*r.labels(data), r.gray(data))
+
+
+@pytest.mark.parametrize("distance", [0.7, 5.0, 42.0, 300.0, 999.0])
+def test_wall_depth_is_its_distance_everywhere_including_corners(distance):
+    model, classes = wall_scene(distance_m=distance, width=128, height=64)
+    _, (rgb, depth, semantic, _) = _labels(model, classes, 128, 64)
+    # z-depth: the same value at the corners as at the centre (ray length would be ~1.2x there)
+    assert depth.dtype == np.float32 and depth.shape == (64, 128)
+    np.testing.assert_allclose(depth, distance, rtol=2e-6)
+    for corner in (depth[0, 0], depth[0, -1], depth[-1, 0], depth[-1, -1]):
+        assert abs(corner - distance) <= 2e-6 * distance
+    assert np.all(semantic == 1)
+
+
+def test_sky_and_beyond_max_depth_read_exactly_max_depth():
+    model, classes = wall_scene(distance_m=1500.0, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, 4),))
+    _, (_, depth, semantic, _) = _labels(model, classes, 64, 32)
+    far = depth[semantic != 4]
+    assert np.all(far == np.float32(1000.0))
+    model, classes = wall_scene(distance_m=None, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, 4),))
+    _, (_, depth, semantic, _) = _labels(model, classes, 64, 32)
+    assert np.all(depth[semantic == SKY] == np.float32(1000.0))
+    assert np.all(semantic[depth < 1000.0] == 4)
+
+
+@pytest.mark.parametrize("point", [(20.0, 5.0, 2.0), (15.0, -6.0, -3.0), (40.0, 0.0, 0.0)])
+def test_known_point_projects_where_the_intrinsics_say(point):
+    x, y, z = point
+    model, classes = wall_scene(distance_m=None, width=256, height=128, extra_spheres=((x, y, z, 0.4, 4),))
+    r, (_, depth, semantic, _) = _labels(model, classes, 256, 128)
+    k = r.intrinsics
+    # camera frame of the test scene: optical axis world +x, image right = world -y, image up = world +z
+    u_pred, v_pred = k.cx + k.fx * (-y / x), k.cy - k.fy * (z / x)
+    rows, cols = np.nonzero(semantic == 4)
+    # pixel (col, row) covers [col, col + 1) x [row, row + 1)
+    assert abs(cols.mean() + 0.5 - u_pred) < 0.25 and abs(rows.mean() + 0.5 - v_pred) < 0.25
+    # the sphere's nearest z is x - r; its polygon tessellation lies inside the true sphere
+    assert x - 0.4 - 1e-3 <= depth[semantic == 4].min() <= x - 0.4 + 0.1
+
+
+def test_intrinsics_follow_hfov():
+    model, classes = wall_scene(distance_m=10.0, width=512, height=256, hfov_deg=90.0)
+    r, _ = _labels(model, classes, 512, 256)
+    assert r.intrinsics.fx == pytest.approx(256.0) and r.intrinsics.fy == pytest.approx(256.0)
+    assert (r.intrinsics.cx, r.intrinsics.cy) == (256.0, 128.0)
+
+
+def test_semantic_ids_of_known_objects():
+    spheres = ((20.0, 4.0, 0.0, 1.5, 10), (20.0, -4.0, 0.0, 1.5, 4), (25.0, 0.0, 3.0, 1.0, 5))
+    model, classes = wall_scene(distance_m=60.0, width=128, height=64, wall_class=1, extra_spheres=spheres)
+    r, (_, _, semantic, _) = _labels(model, classes, 128, 64)
+    k = r.intrinsics
+    for x, y, z, _, cls in spheres:
+        u, v = int(k.cx + k.fx * (-y / x)), int(k.cy - k.fy * (z / x))
+        assert semantic[v, u] == cls
+    assert set(np.unique(semantic)) == {1, 4, 5, 10}
+
+
+def test_gray_equals_gray_of_label_rgb_and_culling_changes_no_pixel():
+    spheres = tuple((10.0 * np.cos(a), 10.0 * np.sin(a), 0.0, 1.0, 4) for a in np.linspace(0, 2 * np.pi, 16, endpoint=False))
+    model, classes = wall_scene(distance_m=None, width=64, height=32, extra_spheres=spheres)
+    r, (rgb, depth, semantic, gray) = _labels(model, classes, 64, 32, view_distance_m=None)
+    np.testing.assert_array_equal(gray, gray_of_rgb(rgb))
+    assert r.drawn_geoms < model.ngeom / 2  # the spheres behind and beside the camera were culled
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    # MuJoCo's stock Renderer draws every geom: frustum culling must not change a pixel
+    with mujoco.Renderer(model, 32, 64) as stock:
+        stock.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = True
+        stock.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        stock.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        stock.update_scene(data, "cam")
+        np.testing.assert_array_equal(stock.render(), rgb)
+        stock.enable_depth_rendering()
+        np.testing.assert_allclose(np.minimum(stock.render(), 1000.0), depth, rtol=1e-6)
+
+
+def test_bad_arguments_say_what_to_fix():
+    model, classes = wall_scene(distance_m=10.0, width=64, height=32)
+    with pytest.raises(ConfigError, match="off-screen buffer"):
+        CameraRenderer(model, "cam", 4096, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)
+    with pytest.raises(ConfigError, match="no camera named"):
+        CameraRenderer(model, "nope", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)
+    model, classes = wall_scene(distance_m=10.0, width=64, height=32, far_m=500.0)
+    with pytest.raises(ConfigError, match="far plane"):
+        CameraRenderer(model, "cam", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)

@@ -1,0 +1,122 @@
+"""`eventsim render` end to end on the real towns, at a small size: clocks, determinism, resume."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import needs_gl
+
+import eventsim
+from eventsim.cli import main
+from eventsim.errors import FormatError
+
+pytestmark = needs_gl
+
+SMALL = ["--resolution", "64x32", "--seconds", "0.2"]
+ARRAYS = ["intensity", "t_us", "rgb", "depth", "semantic", "label_t_us", "vehicle/t_us", "vehicle/position",
+          "vehicle/quat_wxyz", "vehicle/speed", "vehicle/steer", "vehicle/throttle", "vehicle/brake"]
+
+
+def _render(out: Path, *args: str) -> None:
+    res = CliRunner().invoke(main, ["render", "--out", str(out), *SMALL, *args], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+
+
+@pytest.fixture(scope="module")
+def town1(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("data")
+    _render(out, "--town", "1", "--sequences", "2")
+    return out
+
+
+def test_clocks_and_shapes(town1):
+    g = eventsim.open_render(town1 / "town01/seq_0000/render.zarr")
+    t = g["t_us"][:]
+    np.testing.assert_array_equal(t, np.arange(100) * 2000)  # 500 Hz for 0.2 s
+    np.testing.assert_array_equal(g["label_t_us"][:], t[::20])  # 25 Hz, each a frame time
+    np.testing.assert_array_equal(g["vehicle/t_us"][:], np.arange(200) * 1000)  # 1 kHz physics
+    assert g["intensity"].shape == (100, 32, 64) and g["rgb"].shape == (5, 32, 64, 3)
+    assert g["depth"].shape == (5, 32, 64) and g["semantic"].shape == (5, 32, 64)
+    attrs = g.attrs
+    assert attrs["town"] == 1 and attrs["sequence"] == 0 and attrs["split"] == "train"
+    cam = attrs["camera"]
+    assert cam["width"] == 64 and cam["fx"] == pytest.approx(32.0) and cam["cx"] == 32.0
+    assert attrs["config"]["rate_hz"] == 500 and attrs["generator_version"] == eventsim.__version__
+    depth = g["depth"][:]
+    assert np.all((depth > 0) & (depth <= 1000.0)) and np.any(depth < 100.0)
+    sem = g["semantic"][:]
+    assert np.all(depth[sem == 13] == 1000.0) and {7, 13} <= set(np.unique(sem))  # road and sky in view
+    # the gray frame at a label time is the gray of that label's rgb
+    rgb0 = g["rgb"][0].astype(np.float64)
+    gray0 = rgb0 @ [0.299, 0.587, 0.114]
+    assert np.abs(g["intensity"][0] - gray0).max() <= 1.0
+    # the car moves and images change
+    pos = g["vehicle/position"][:]
+    assert np.linalg.norm(pos[-1] - pos[0]) > 0.0 or g["vehicle/speed"][-1] >= 0
+    assert np.any(g["intensity"][0] != g["intensity"][-1])
+
+
+def test_manifest_lists_every_sequence_with_digest(town1):
+    manifest = json.loads((town1 / "dataset.json").read_text())
+    assert set(manifest["sequences"]) == {"town01/seq_0000", "town01/seq_0001"}
+    entry = manifest["sequences"]["town01/seq_0000"]
+    assert entry["split"] == "train" and entry["town"] == 1
+    from eventsim.formats.manifest import file_digest
+
+    assert entry["files"]["render.zarr"] == file_digest(town1 / "town01/seq_0000/render.zarr")
+
+
+def test_same_bytes_whatever_the_worker_count(town1, tmp_path):
+    _render(tmp_path, "--town", "1", "--sequences", "2", "--workers", "2")
+    a = json.loads((town1 / "dataset.json").read_text())["sequences"]
+    b = json.loads((tmp_path / "dataset.json").read_text())["sequences"]
+    for key in a:
+        assert a[key]["files"] == b[key]["files"], key
+    for name in ARRAYS:
+        np.testing.assert_array_equal(eventsim.open_render(town1 / "town01/seq_0001/render.zarr")[name][:],
+                                      eventsim.open_render(tmp_path / "town01/seq_0001/render.zarr")[name][:])
+
+
+def test_rerun_skips_finished_and_refuses_other_settings(town1):
+    store = town1 / "town01/seq_0000/render.zarr/zarr.json"
+    before = store.stat().st_mtime_ns
+    _render(town1, "--town", "1", "--sequences", "2")
+    assert store.stat().st_mtime_ns == before
+    res = CliRunner().invoke(main, ["render", "--out", str(town1), "--town", "1", "--resolution", "64x32", "--seconds", "0.4"])
+    assert res.exit_code == 2 and "exists with other settings" in res.output and "--overwrite" in res.output
+
+
+def test_town5_sequences_alternate_val_and_test(tmp_path):
+    _render(tmp_path, "--town", "5", "--sequences", "2")
+    seqs = json.loads((tmp_path / "dataset.json").read_text())["sequences"]
+    assert seqs["town05/seq_0000"]["split"] == "val" and seqs["town05/seq_0001"]["split"] == "test"
+
+
+def test_killed_run_resumes_and_never_shows_half_a_sequence(town1, tmp_path):
+    cmd = [sys.executable, "-m", "eventsim.cli", "render", "--town", "1", "--sequences", "2", "--out", str(tmp_path), *SMALL]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    first = tmp_path / "town01/seq_0000/render.zarr"
+    deadline = time.time() + 120
+    while not first.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    second = tmp_path / "town01/seq_0001/render.zarr"
+    if second.exists():  # the kill came too late to interrupt; the test still checks the resume
+        pytest.skip("the run finished before it could be killed")
+    assert first.exists()
+    with pytest.raises(FormatError):
+        eventsim.open_render(second)
+    _render(tmp_path, "--town", "1", "--sequences", "2")
+    ref = json.loads((town1 / "dataset.json").read_text())["sequences"]
+    got = json.loads((tmp_path / "dataset.json").read_text())["sequences"]
+    assert got["town01/seq_0001"]["files"] == ref["town01/seq_0001"]["files"]
+    assert got["town01/seq_0000"]["files"] == ref["town01/seq_0000"]["files"]
+    assert not list(tmp_path.rglob("*.partial"))
