@@ -27,7 +27,9 @@ class _Group(click.Group):
 @click.option("-v", "--verbose", is_flag=True, help="Log debug messages.")
 def main(verbose: bool) -> None:
     """Generate an EventScape-like synthetic event-camera dataset with MuJoCo."""
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    # Our own messages at INFO; libraries (PyOpenGL, numba, zarr) only from WARNING up.
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("eventsim").setLevel(logging.DEBUG if verbose else logging.INFO)
 
 
 def _register() -> None:

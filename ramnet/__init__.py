@@ -1,0 +1,50 @@
+"""ramnet: RAM Net (Gehrig et al., "Combining Events and Frames using Recurrent Asynchronous
+Multimodal Networks for Monocular Depth Prediction", RA-L 2021) and the paper's baselines.
+
+Public API::
+
+    model = ramnet.build_model("ramnet")          # or "e", "i", "ei", "ei-ff"
+    state = model.update_events(voxel, None)      # RAM Net's asynchronous interface
+    state = model.update_image(frame, state)
+    depth = model.decode(state)                   # normalised log depth in (0, 1)
+
+Modules: layers, recurrent, decoder (building blocks); ramnet (RAM Net); baselines (E, I, E+I,
+E+I no recurrency); registry (build_model); representations (voxel grids, log depth); losses;
+datasets (torch datasets over the generated folder, imported lazily); checkpoint.
+"""
+
+from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
+from ramnet.checkpoint import load_checkpoint, save_checkpoint
+from ramnet.losses import multi_scale_gradient_loss, scale_invariant_loss, sequence_loss
+from ramnet.ramnet import RAMNet, RAMNetState
+from ramnet.registry import MODELS, build_model, list_models
+from ramnet.representations import (
+    DepthEncoding,
+    decode_log_depth,
+    encode_log_depth,
+    events_to_voxel_grid,
+    voxel_grids_by_count,
+    voxel_grids_by_time,
+)
+
+__all__ = [
+    "MODELS",
+    "build_model",
+    "list_models",
+    "RAMNet",
+    "RAMNetState",
+    "RecurrentUNet",
+    "RecurrentUNetState",
+    "FeedForwardUNet",
+    "DepthEncoding",
+    "encode_log_depth",
+    "decode_log_depth",
+    "events_to_voxel_grid",
+    "voxel_grids_by_time",
+    "voxel_grids_by_count",
+    "scale_invariant_loss",
+    "multi_scale_gradient_loss",
+    "sequence_loss",
+    "save_checkpoint",
+    "load_checkpoint",
+]

@@ -101,7 +101,9 @@ def test_town5_sequences_alternate_val_and_test(tmp_path):
 
 def test_killed_run_resumes_and_never_shows_half_a_sequence(town1, tmp_path):
     cmd = [sys.executable, "-m", "eventsim.cli", "render", "--town", "1", "--sequences", "2", "--out", str(tmp_path), *SMALL]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    # as a user runs it: MUJOCO_GL unset, the command picks the platform itself
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, env=env)
     first = tmp_path / "town01/seq_0000/render.zarr"
     deadline = time.time() + 120
     while not first.exists() and time.time() < deadline and proc.poll() is None:

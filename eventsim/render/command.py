@@ -77,7 +77,9 @@ def plan_render(root: Path, town: int, indices: range, config: RenderConfig, mas
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
 def render(town, sequences, first, seconds, root, seed, resolution, hfov, rate, label_rate, view_distance, workers, overwrite, ray_address):
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
-    from eventsim.gl import check_gl
+    from eventsim.gl import check_gl, configure_gl
+
+    configure_gl()  # before anything imports mujoco, which reads MUJOCO_GL once
     from eventsim.render.sequence import render_sequence
 
     width, height = resolution
