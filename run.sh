@@ -42,6 +42,8 @@ case "$cmd" in
     $VENV/bin/eventsim render --town 5 --sequences 2 --seconds 2 --out DATA "$@"
     ;;
   test)
+    # The Ray executor's tests (tests/test_tools_ray.py) need the optional extra; about 10 s from a wheel cache.
+    $VENV/bin/python -c "import ray" 2>/dev/null || $VENV/bin/pip install -q "ray[default]==2.60.0"
     $VENV/bin/python -m pytest -q "$@"
     ;;
   *)

@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 import scenes  # noqa: E402
 from eventsim.render.config import RenderConfig  # noqa: E402
 from eventsim.render.renderer import CameraRenderer  # noqa: E402
-from eventsim.render.sequence import EGO_CAMERA, render_sequence  # noqa: E402
+from eventsim.render.sequence import EGO_CAMERA, fog_within_view, render_sequence  # noqa: E402
 from eventsim.seeds import sequence_seed  # noqa: E402
 
 
@@ -44,13 +44,14 @@ def measure_town(town: int, frames: int) -> dict:
     split = scenes.town_split(town, 0)
     scene = scenes.build_scene(town, seed=seed, camera=scenes.CameraConfig(width=cfg.width, height=cfg.height), split=split)
     model = scene.compile()
+    fog_within_view(model, cfg.view_distance_m)
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
     classes = model.geom_user[:, 0].astype(np.uint8)
     out = {"town": town, "ngeom": int(model.ngeom)}
     with CameraRenderer(model, EGO_CAMERA, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m, class_of_geom=classes,
-                        sky_class=scenes.SKY_CLASS, view_distance_m=cfg.view_distance_m) as r:
+                        sky_class=scenes.SKY_CLASS, view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as r:
         drawn, gray_s, label_s, phys_s = [], 0.0, 0.0, 0.0
         for i in range(frames):
             t0 = time.perf_counter()

@@ -122,3 +122,16 @@ def test_killed_run_resumes_and_never_shows_half_a_sequence(town1, tmp_path):
     assert got["town01/seq_0001"]["files"] == ref["town01/seq_0001"]["files"]
     assert got["town01/seq_0000"]["files"] == ref["town01/seq_0000"]["files"]
     assert not list(tmp_path.rglob("*.partial"))
+
+
+def test_finished_but_unlisted_sequence_is_recorded_on_rerun(town1, tmp_path):
+    # the state a run killed between the store's rename and the manifest's save leaves behind
+    import shutil
+
+    shutil.copytree(town1, tmp_path / "d")
+    manifest_path = tmp_path / "d/dataset.json"
+    manifest = json.loads(manifest_path.read_text())
+    entry = manifest["sequences"].pop("town01/seq_0001")
+    manifest_path.write_text(json.dumps(manifest))
+    _render(tmp_path / "d", "--town", "1", "--sequences", "2")
+    assert json.loads(manifest_path.read_text())["sequences"]["town01/seq_0001"] == entry

@@ -35,6 +35,12 @@ def _check_writable(root: Path) -> None:
         raise ConfigError(f"output folder {root} is not writable ({exc.strerror}): choose another --out") from None
 
 
+def render_entry(attrs: dict) -> dict:
+    """A sequence's manifest fields, from its render.zarr attributes."""
+    return {"town": attrs["town"], "index": attrs["sequence"], "split": attrs["split"], "seed": attrs["seed"],
+            "master_seed": attrs["master_seed"], "render_config": attrs["config"]}
+
+
 def plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int, overwrite: bool) -> list[int]:
     """Indices that still need rendering; finished sequences with the same settings are skipped.
 
@@ -87,21 +93,32 @@ def render(town, sequences, first, seconds, root, seed, resolution, hfov, rate, 
                           label_rate_hz=label_rate, view_distance_m=view_distance or None)
     _check_writable(root)
     manifest = load_manifest(root)
+    manifest.setdefault("master_seed", seed)
     todo = plan_render(root, town, range(first, first + sequences), config, seed, overwrite)
-    skipped = sequences - len(todo)
-    if skipped:
-        log.info("%d finished sequence(s) of town %d skipped (--overwrite re-renders them)", skipped, town)
+    done = [i for i in range(first, first + sequences) if i not in todo]
+    if done:
+        log.info("%d finished sequence(s) of town %d skipped (--overwrite re-renders them)", len(done), town)
+    # A run killed between a store's rename and the manifest's save leaves a finished, unlisted store.
+    unlisted = [i for i in done if RENDER_NAME not in manifest["sequences"].get(sequence_key(town, i), {}).get("files", {})]
+    for index in unlisted:
+        _record(manifest, root, town, index)
+    if unlisted:
+        save_manifest(root, manifest)
     if not todo:
         return
     if ray_address is None:  # on a cluster each worker checks its own GL
         check_gl()
     tasks = [dict(root=str(root), town=town, index=i, master_seed=seed, config=config.to_dict()) for i in todo]
     manifest.setdefault("configs", {})["render"] = config.to_dict()
-    for kwargs, entry in run_tasks(render_sequence, tasks, workers=min(workers, len(tasks)),
-                                   total_units=config.n_frames * len(tasks), desc=f"render town {town:02d}",
-                                   ray_address=ray_address):
-        key = sequence_key(town, kwargs["index"])
+    for kwargs, _ in run_tasks(render_sequence, tasks, workers=min(workers, len(tasks)),
+                               total_units=config.n_frames * len(tasks), desc=f"render town {town:02d}",
+                               ray_address=ray_address):
         # A re-rendered sequence's events were made from the old frames: drop their record.
-        manifest["sequences"].pop(key, None)
-        record_file(manifest, root, key, RENDER_NAME, entry)
+        manifest["sequences"].pop(sequence_key(town, kwargs["index"]), None)
+        _record(manifest, root, town, kwargs["index"])
         save_manifest(root, manifest)
+
+
+def _record(manifest: dict, root: Path, town: int, index: int) -> None:
+    key = sequence_key(town, index)
+    record_file(manifest, root, key, RENDER_NAME, render_entry(open_render(root / key / RENDER_NAME).attrs))

@@ -25,8 +25,13 @@ class RenderConfig:
     label_rate_hz: int = 25
     physics_rate_hz: int = 1000
     max_depth_m: float = 1000.0
-    # Static geoms beyond this are not drawn (fog hides the edge); None draws all in view.
-    view_distance_m: float | None = 400.0
+    # Geoms beyond this are not drawn, and the fog is made to end here so that they fade out
+    # rather than pop (docs/PERFORMANCE.md: the cost of rendering grows with geoms drawn).
+    # None draws everything in view, with the weather's own fog.
+    view_distance_m: float | None = 250.0
+    # Geoms imaging smaller than this radius (pixels) are not drawn: without anti-aliasing they
+    # would only flicker in single pixels.
+    min_pixel_radius: float = 1.5
 
     def __post_init__(self) -> None:
         if not self.seconds > 0:
@@ -45,6 +50,8 @@ class RenderConfig:
             raise ConfigError(f"--seconds {self.seconds} gives no label frame at {self.label_rate_hz} Hz")
         if not self.max_depth_m > 0:
             raise ConfigError(f"max depth must be > 0 m, got {self.max_depth_m}")
+        if not self.min_pixel_radius >= 0:
+            raise ConfigError(f"min pixel radius must be >= 0, got {self.min_pixel_radius}")
         if self.view_distance_m is not None and not self.view_distance_m > 0:
             raise ConfigError(f"view distance must be > 0 m or None, got {self.view_distance_m}")
 

@@ -9,9 +9,14 @@ and one camera. It takes the simulation state per call and returns numpy arrays:
   one flat segmentation pass for per-pixel geom ids, mapped to class ids.
 
 MuJoCo draws every geom of the scene whether the camera sees it or not, and llvmpipe's cost grows
-with the number of geoms drawn, so static geoms are culled per frame against the camera's view
-frustum (exact: a geom whose bounding sphere misses the frustum covers no pixel) and beyond
-``view_distance_m`` (hidden behind fog; visible if fog is thin, hence a parameter).
+with the number of geoms drawn, so geoms are culled per frame by their bounding spheres:
+
+- against the camera's view frustum: exact, a geom whose bounding sphere misses the frustum
+  covers no pixel (tested against MuJoCo's stock Renderer);
+- beyond ``view_distance_m`` (the scenes' fog hides the edge);
+- when the bounding sphere would be smaller than ``min_pixel_radius`` pixels: without
+  anti-aliasing such a geom only flickers in and out of single pixels, which would make noise
+  events rather than structure.
 """
 
 from dataclasses import dataclass
@@ -69,8 +74,10 @@ class CameraRenderer:
         max_depth_m: depth of the sky and the clip value for anything farther.
         class_of_geom: (ngeom,) uint8 semantic class of each geom.
         sky_class: class id of pixels that show no geom.
-        view_distance_m: static geoms whose bounding sphere lies entirely farther than this are
-            not drawn; None draws everything in the frustum.
+        view_distance_m: geoms whose bounding sphere lies entirely farther than this are not
+            drawn; None draws everything in the frustum.
+        min_pixel_radius: geoms whose bounding sphere would image smaller than this radius in
+            pixels are not drawn; 0 draws them all.
         fog: turn on MuJoCo's fog (the scene's visual/map fog range).
     """
 
@@ -85,6 +92,7 @@ class CameraRenderer:
         class_of_geom: np.ndarray,
         sky_class: int,
         view_distance_m: float | None = None,
+        min_pixel_radius: float = 0.0,
         fog: bool = True,
     ):
         self._gl = None
@@ -130,9 +138,10 @@ class CameraRenderer:
         self._base_group = model.geom_group.copy()
         if np.any(self._base_group == _HIDDEN_GROUP):
             raise ConfigError(f"geom group {_HIDDEN_GROUP} is reserved for culling; the scene must not use it")
-        # Only geoms fixed to the world can be culled from precomputed centres; planes (rbound 0) never.
-        self._cullable = np.flatnonzero((model.geom_bodyid == 0) & (model.geom_rbound > 0))
+        # Infinite planes have rbound 0 and are never culled.
+        self._cullable = np.flatnonzero(model.geom_rbound > 0)
         self._view_distance_m = view_distance_m
+        self._min_pixel_radius = float(min_pixel_radius)
         self._frustum_normals = _frustum_normals_camera_frame(self.intrinsics)
 
         self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
@@ -212,8 +221,12 @@ class CameraRenderer:
         # Camera frame: x right, y up, looking along -z. A sphere is outside if it lies entirely
         # on the outer side of any frustum plane through the camera centre.
         outside = np.any(rel @ (rot @ self._frustum_normals.T) > radius[:, None], axis=1)
+        dist2 = np.einsum("ij,ij->i", rel, rel)
         if self._view_distance_m is not None:
-            outside |= np.einsum("ij,ij->i", rel, rel) > (self._view_distance_m + radius) ** 2
+            outside |= dist2 > (self._view_distance_m + radius) ** 2
+        if self._min_pixel_radius > 0:
+            # imaged radius ~ f * r / distance (the sphere's centre distance; conservative near it)
+            outside |= (self.intrinsics.fx * radius) ** 2 < self._min_pixel_radius**2 * dist2
         groups = self._base_group[idx].copy()
         groups[outside] = _HIDDEN_GROUP
         self.model.geom_group[idx] = groups

@@ -10,17 +10,21 @@ import platform
 from pathlib import Path
 from typing import Any
 
-import mujoco
-import numpy as np
+from eventsim.gl import configure_gl
 
-import scenes
+configure_gl()  # before mujoco is first imported in a worker process: it reads MUJOCO_GL once
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import scenes  # noqa: E402
 from eventsim import __version__
-from eventsim.formats.manifest import sequence_key
-from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter
-from eventsim.parallel import Progress
-from eventsim.render.config import RenderConfig
-from eventsim.render.renderer import CameraRenderer, gray_of_rgb
-from eventsim.seeds import sequence_seed
+from eventsim.formats.manifest import sequence_key  # noqa: E402
+from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter  # noqa: E402
+from eventsim.parallel import Progress  # noqa: E402
+from eventsim.render.config import RenderConfig  # noqa: E402
+from eventsim.render.renderer import CameraRenderer, gray_of_rgb  # noqa: E402
+from eventsim.seeds import sequence_seed  # noqa: E402
 
 __all__ = ["render_sequence", "sequence_attrs", "EGO_CAMERA"]
 
@@ -30,7 +34,8 @@ EGO_CAMERA = "ego_cam"
 
 
 def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split: str, config: RenderConfig,
-                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene") -> dict[str, Any]:
+                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene",
+                   fog: dict[str, float]) -> dict[str, Any]:
     """The group attributes of render.zarr: provenance, clocks, camera and classes."""
     cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
     camera = renderer.intrinsics.to_dict()
@@ -53,7 +58,7 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
         "camera": camera,
         "max_depth_m": config.max_depth_m,
         "classes": {str(k): v for k, v in scenes.CLASSES.items()},
-        "weather": scene.weather,
+        "weather": {**scene.weather, "applied_fog": fog},
         "scene": scene.meta,
         "generator_version": __version__,
         "mujoco_version": mujoco.__version__,
@@ -62,12 +67,27 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
     }
 
 
-def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
-                    progress: Progress | None = None) -> dict[str, Any]:
-    """Render sequence ``index`` of ``town`` into ``root/townNN/seq_NNNN/render.zarr``.
+def fog_within_view(model: mujoco.MjModel, view_distance_m: float | None) -> dict[str, float]:
+    """Make the fog end no farther than the view distance; return the fog range applied, metres.
 
-    Returns the sequence's manifest entry (town, index, split, seeds, config). The store is
-    written under a temporary name and renamed when complete.
+    Geometry beyond the view distance is not drawn; with the fog complete there, it has faded
+    to the fog colour (the scenes make it the horizon's) before it disappears, so culling makes
+    no visible edge and no events.
+    """
+    extent = model.stat.extent
+    start, end = model.vis.map.fogstart * extent, model.vis.map.fogend * extent
+    if view_distance_m is not None and end > view_distance_m:
+        end = view_distance_m
+        start = min(start, 0.5 * end)
+        model.vis.map.fogstart, model.vis.map.fogend = start / extent, end / extent
+    return {"fog_start_m": float(start), "fog_end_m": float(end)}
+
+
+def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
+                    progress: Progress | None = None) -> str:
+    """Render sequence ``index`` of ``town`` into ``root/townNN/seq_NNNN/render.zarr``; return its path.
+
+    The store is written under a temporary name and renamed when complete.
     """
     cfg = RenderConfig.from_dict(config)
     seed = sequence_seed(master_seed, town, index)
@@ -76,6 +96,7 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     scene = scenes.build_scene(town, seed=seed, camera=camera, split=split)
     model = scene.compile()
     model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
+    fog = fog_within_view(model, cfg.view_distance_m)
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
@@ -84,9 +105,9 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
     with CameraRenderer(model, EGO_CAMERA, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m,
                         class_of_geom=class_of_geom, sky_class=scenes.SKY_CLASS,
-                        view_distance_m=cfg.view_distance_m) as renderer:
+                        view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as renderer:
         attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
-                               config=cfg, model=model, renderer=renderer, scene=scene)
+                               config=cfg, model=model, renderer=renderer, scene=scene, fog=fog)
         with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
                           n_vehicle=cfg.n_vehicle, attrs=attrs) as writer:
             for step in range(cfg.n_vehicle):
@@ -106,5 +127,4 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
                 if progress is not None:
                     progress(1)
     log.debug("rendered %s", out)
-    return {"town": town, "index": index, "split": split, "seed": seed, "master_seed": master_seed,
-            "render_config": cfg.to_dict()}
+    return str(out)

@@ -1,0 +1,114 @@
+"""Depth metrics in metres, per frame, then averaged over frames (paper Sec. V; released ``evaluation.py``).
+
+Pure NumPy functions. A pixel counts where the ground truth is finite, positive and below the max depth
+(sky and anything beyond the render's ``max_depth_m`` read exactly the max depth: they are excluded,
+as E2Depth's evaluation does with ``gt < max(gt)``). Deviations from the released RAM Net evaluation
+(ramnet-released-code.md Sec. 4), all towards the standard definitions (Eigen et al.; KITTI):
+
+* ``sq_rel`` = mean((p - t)^2 / t) (released: divides by t^2);
+* ``si_log`` = 100 sqrt(mean(g^2) - mean(g)^2), g = ln p - ln t (released: |g|, no sqrt, no x100);
+* ``rmse_log`` uses no epsilon: both maps are positive (predictions are clipped to [Dmax e^-alpha, Dmax]);
+* a cutoff (10, 20, 30 m) keeps the pixels with ``t < cutoff``; a frame with none is **left out** of that
+  cutoff's average (released: NaN, which poisons the mean, issue #6);
+* the released master evaluates every pixel including the sky (no mask); here the sky is excluded.
+
+Averages are over frames (each frame's metric, then the mean), as the released code does.
+"""
+
+from collections import defaultdict
+from typing import Optional
+
+import numpy as np
+
+__all__ = ["METRICS", "CUTOFFS_M", "valid_mask", "depth_metrics", "cutoff_mae", "frame_metrics", "MetricAccumulator"]
+
+#: the standard set, in report order.
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "si_log", "delta1", "delta2", "delta3", "mae")
+CUTOFFS_M = (10.0, 20.0, 30.0)
+
+
+def valid_mask(gt_m: np.ndarray, max_depth_m: float) -> np.ndarray:
+    """Pixels with a usable label: finite, > 0 and < max_depth_m (the sky reads max_depth_m)."""
+    gt_m = np.asarray(gt_m)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(gt_m) & (gt_m > 0) & (gt_m < max_depth_m)
+
+
+def depth_metrics(pred_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray) -> Optional[dict[str, float]]:
+    """The standard set on ``mask`` of one frame; None if the mask is empty.
+
+    Args:
+        pred_m, gt_m: depth in metres, same shape; pred must be > 0 where mask is True.
+        mask: bool, same shape.
+    """
+    pred = np.asarray(pred_m, np.float64)[mask]
+    gt = np.asarray(gt_m, np.float64)[mask]
+    if gt.size == 0:
+        return None
+    if np.any(pred <= 0) or not np.all(np.isfinite(pred)):
+        raise ValueError("predictions must be finite and > 0 on the evaluated pixels")
+    diff = pred - gt
+    g = np.log(pred) - np.log(gt)
+    ratio = np.maximum(pred / gt, gt / pred)
+    return {
+        "abs_rel": float(np.mean(np.abs(diff) / gt)),
+        "sq_rel": float(np.mean(diff**2 / gt)),
+        "rmse": float(np.sqrt(np.mean(diff**2))),
+        "rmse_log": float(np.sqrt(np.mean(g**2))),
+        "si_log": float(100.0 * np.sqrt(max(np.mean(g**2) - np.mean(g) ** 2, 0.0))),
+        "delta1": float(np.mean(ratio < 1.25)),
+        "delta2": float(np.mean(ratio < 1.25**2)),
+        "delta3": float(np.mean(ratio < 1.25**3)),
+        "mae": float(np.mean(np.abs(diff))),
+    }
+
+
+def cutoff_mae(pred_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray, cutoff_m: float) -> Optional[float]:
+    """Mean absolute depth error (m) over the masked pixels with gt < cutoff; None if there are none."""
+    gt = np.asarray(gt_m, np.float64)
+    sel = mask & (gt < cutoff_m)
+    if not sel.any():
+        return None
+    return float(np.mean(np.abs(np.asarray(pred_m, np.float64)[sel] - gt[sel])))
+
+
+def frame_metrics(pred_m: np.ndarray, gt_m: np.ndarray, max_depth_m: float, cutoffs_m: tuple[float, ...] = CUTOFFS_M) -> dict[str, float]:
+    """Every metric of one frame: the standard set and ``mae_<c>m`` per cutoff; missing keys = left out."""
+    mask = valid_mask(gt_m, max_depth_m)
+    out = dict(depth_metrics(pred_m, gt_m, mask) or {})
+    for c in cutoffs_m:
+        value = cutoff_mae(pred_m, gt_m, mask, c)
+        if value is not None:
+            out[f"mae_{c:g}m"] = value
+    return out
+
+
+class MetricAccumulator:
+    """Per-frame metrics summed under a key, e.g. (model, rate, frame index); means over frames.
+
+    Each metric keeps its own frame count, so a frame without pixels under a cutoff is left out of
+    that cutoff's mean only.
+    """
+
+    def __init__(self) -> None:
+        self._sum: dict[tuple, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+        self._count: dict[tuple, dict[str, int]] = defaultdict(lambda: defaultdict(int))
+
+    def add(self, key: tuple, metrics: dict[str, float]) -> None:
+        for name, value in metrics.items():
+            self._sum[key][name] += value
+            self._count[key][name] += 1
+
+    def keys(self) -> list[tuple]:
+        return list(self._sum)
+
+    def mean(self, key: tuple) -> dict[str, float]:
+        """Means over frames, and ``frames`` / ``frames_<metric>`` counts."""
+        out: dict[str, float] = {}
+        for name, total in self._sum[key].items():
+            out[name] = total / self._count[key][name]
+        out["frames"] = max(self._count[key].values(), default=0)
+        for name, n in self._count[key].items():
+            if name.startswith("mae_"):
+                out[f"frames_{name}"] = n
+        return out

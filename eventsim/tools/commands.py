@@ -1,0 +1,72 @@
+"""The dataset tools' click commands: ``info``, ``validate``, ``export``, ``view`` (thin shells)."""
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+__all__ = ["info", "validate", "export", "view"]
+
+_DATA = click.Path(exists=True, file_okay=False, path_type=Path)
+
+
+@click.command()
+@click.argument("data", type=_DATA)
+@click.option("--json", "as_json", is_flag=True, help="Print everything as JSON (for scripts).")
+def info(data: Path, as_json: bool) -> None:
+    """Summarise DATA: per split, town and sequence, duration, frames, labels, events, thresholds, depth, classes."""
+    from eventsim.tools.info import dataset_info, format_info
+
+    result = dataset_info(data)
+    click.echo(json.dumps(result, indent=1) if as_json else format_info(result))
+
+
+@click.command()
+@click.argument("data", type=_DATA)
+@click.option("--no-checksums", is_flag=True, help="Skip the sha256 comparison with dataset.json (faster; schema checks only).")
+def validate(data: Path, no_checksums: bool) -> None:
+    """Check every file of DATA against dataset.json and the schema; one line per problem, exit status 1 if any."""
+    from eventsim.tools.validate import validate_dataset
+
+    problems = validate_dataset(data, checksums=not no_checksums)
+    for p in problems:
+        click.echo(str(p))
+    if problems:
+        click.echo(f"{len(problems)} problem(s) in {data}", err=True)
+        sys.exit(1)
+    click.echo(f"{data}: OK")
+
+
+@click.command()
+@click.option("--format", "fmt", type=click.Choice(["eventscape"]), required=True, help="Target layout.")
+@click.argument("data", type=_DATA)
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--overwrite", is_flag=True, help="Replace OUT if it exists (only once the new export is complete).")
+@click.option("--no-voxels", is_flag=True, help="Skip events/voxels (the 5-bin voxel grids RAM Net's loader reads).")
+@click.option("--split", "splits", type=click.Choice(["train", "val", "test"]), multiple=True, help="Export only this split (repeatable).")
+def export(fmt: str, data: Path, out: Path, overwrite: bool, no_voxels: bool, splits: tuple[str, ...]) -> None:
+    """Export DATA to OUT in EventScape's layout: <split>/TownXX/sequence_K/{rgb,depth,semantic,events,vehicle_data}."""
+    from eventsim.tools.export import export_eventscape
+
+    export_eventscape(data, out, overwrite=overwrite, voxels=not no_voxels, splits=splits)
+
+
+@click.command()
+@click.argument("seq", type=_DATA)
+@click.option("--out", "out_prefix", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Output path without suffix; writes OUT.mp4 and OUT.png. Default: ./townNN_seq_NNNN_preview.")
+@click.option("--window-ms", type=float, default=None, help="Event window ending at each label time, ms (default: the label period).")
+@click.option("--fps", type=float, default=None, help="Video frame rate (default: the label rate, real time).")
+@click.option("--sheet-rows", type=click.IntRange(min=1), default=6, show_default=True, help="Pictures in the contact sheet.")
+@click.option("--scale", type=click.IntRange(min=1), default=None, help="Integer upscaling of each tile (default: to >= 192 px high).")
+def view(seq: Path, out_prefix: Path | None, window_ms: float | None, fps: float | None, sheet_rows: int, scale: int | None) -> None:
+    """Preview sequence SEQ (DATA/townNN/seq_NNNN): an mp4 and a contact-sheet PNG of events, gray, depth, semantic."""
+    from eventsim.tools.dataset import resolve_sequence
+    from eventsim.tools.view import make_preview
+
+    ref = resolve_sequence(seq)
+    if out_prefix is None:
+        out_prefix = Path(ref.key.replace("/", "_") + "_preview")
+    result = make_preview(ref, out_prefix, window_ms=window_ms, fps=fps, sheet_rows=sheet_rows, scale=scale)
+    click.echo(f"{result['video']} ({result['frames']} frames), {result['sheet']}")

@@ -1,0 +1,95 @@
+"""Finding the sequences of a dataset folder: from ``dataset.json`` and from the folders on disk."""
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from eventsim.errors import FormatError
+from eventsim.formats.events_h5 import EVENTS_NAME
+from eventsim.formats.manifest import MANIFEST_NAME, load_manifest, sequence_key
+from eventsim.formats.render_zarr import RENDER_NAME
+
+__all__ = ["EVENTS_NAME", "SequenceRef", "find_sequences", "resolve_sequence", "split_of"]
+
+_KEY = re.compile(r"^town(\d{2})/seq_(\d{4})$")
+
+
+@dataclass(frozen=True)
+class SequenceRef:
+    """One sequence folder: ``root/key`` with key ``townNN/seq_NNNN``, and its manifest entry ({} if unlisted)."""
+
+    root: Path
+    key: str
+    town: int
+    index: int
+    split: str | None
+    entry: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    @property
+    def path(self) -> Path:
+        return self.root / self.key
+
+    @property
+    def render_path(self) -> Path:
+        return self.path / RENDER_NAME
+
+    @property
+    def events_path(self) -> Path:
+        return self.path / EVENTS_NAME
+
+
+def split_of(town: int, index: int) -> str:
+    """Split of a sequence by the dataset rule: towns 1-3 train; town 5 even index val, odd test."""
+    if town == 5:
+        return "val" if index % 2 == 0 else "test"
+    return "train"
+
+
+def _parse_key(key: str) -> tuple[int, int] | None:
+    m = _KEY.match(key)
+    return (int(m.group(1)), int(m.group(2))) if m else None
+
+
+def find_sequences(root: Path, manifest: dict[str, Any] | None = None) -> list[SequenceRef]:
+    """Every sequence listed in ``dataset.json`` or present on disk, sorted by key.
+
+    A folder ``townNN/seq_NNNN`` on disk that the manifest does not list is included with an
+    empty entry (``validate`` reports it). Raises FormatError if ``root`` is not a folder.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FormatError(f"{root}: no such dataset folder")
+    if manifest is None:
+        manifest = load_manifest(root)
+    listed = manifest.get("sequences", {})
+    keys = set(listed)
+    for town_dir in root.glob("town[0-9][0-9]"):
+        for seq_dir in town_dir.glob("seq_[0-9][0-9][0-9][0-9]"):
+            if seq_dir.is_dir():
+                keys.add(f"{town_dir.name}/{seq_dir.name}")
+    refs = []
+    for key in sorted(keys):
+        parsed = _parse_key(key)
+        if parsed is None:
+            raise FormatError(f"{root / MANIFEST_NAME}: sequence key {key!r} is not of the form townNN/seq_NNNN")
+        town, index = parsed
+        entry = listed.get(key, {})
+        refs.append(SequenceRef(root, key, town, index, entry.get("split", split_of(town, index)), entry))
+    return refs
+
+
+def resolve_sequence(path: Path) -> SequenceRef:
+    """A sequence given by its folder (``DATA/town01/seq_0000``) or by its ``render.zarr`` inside it."""
+    path = Path(path)
+    if path.name == RENDER_NAME:
+        path = path.parent
+    if not (path / RENDER_NAME).exists():
+        raise FormatError(f"{path}: not a sequence folder (no {RENDER_NAME}); give DATA/townNN/seq_NNNN")
+    parsed = _parse_key(f"{path.parent.name}/{path.name}")
+    if parsed is None:
+        raise FormatError(f"{path}: a sequence folder is named townNN/seq_NNNN")
+    town, index = parsed
+    root = path.parent.parent
+    entry = load_manifest(root).get("sequences", {}).get(sequence_key(town, index), {}) if (root / MANIFEST_NAME).exists() else {}
+    return SequenceRef(root, sequence_key(town, index), town, index, entry.get("split", split_of(town, index)), entry)

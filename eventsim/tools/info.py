@@ -1,0 +1,160 @@
+"""``eventsim info``: what a dataset holds, per split, town and sequence.
+
+Reads every label frame once (depth range, class histogram) and the events' count and
+attributes; frames and events themselves are not decoded.
+"""
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from eventsim.errors import FormatError
+from eventsim.formats.render_zarr import open_render
+from eventsim.tools.dataset import SequenceRef, find_sequences
+
+__all__ = ["sequence_info", "dataset_info", "format_info"]
+
+_LABEL_BLOCK = 50  # label frames read at once (10 chunks)
+
+
+def _label_stats(root: Any, max_depth_m: float) -> dict[str, Any]:
+    depth, semantic = root["depth"], root["semantic"]
+    n = depth.shape[0]
+    d_min, d_max, sky, pixels = np.inf, -np.inf, 0, 0
+    hist = np.zeros(256, np.int64)
+    for s in range(0, n, _LABEL_BLOCK):
+        d = depth[s : s + _LABEL_BLOCK]
+        far = d >= max_depth_m
+        sky += int(far.sum())
+        pixels += d.size
+        near = d[~far]
+        if near.size:
+            d_min, d_max = min(d_min, float(near.min())), max(d_max, float(near.max()))
+        hist += np.bincount(semantic[s : s + _LABEL_BLOCK].ravel(), minlength=256)
+    return {
+        "depth_min_m": d_min if np.isfinite(d_min) else None,
+        "depth_max_m": d_max if np.isfinite(d_max) else None,
+        "far_fraction": sky / pixels if pixels else 0.0,
+        "class_pixels": hist,
+    }
+
+
+def sequence_info(ref: SequenceRef) -> dict[str, Any]:
+    """Duration, frame and label counts, events and rate, contrast thresholds, depth range, classes.
+
+    Raises FormatError if the sequence's render.zarr is missing or off-schema.
+    """
+    root = open_render(ref.render_path)
+    attrs = dict(root.attrs)
+    rate = attrs["render_rate_hz"]
+    n_frames = root["t_us"].shape[0]
+    duration_s = n_frames / rate
+    max_depth = float(attrs.get("max_depth_m", 1000.0))
+    stats = _label_stats(root, max_depth)
+    classes = {int(k): v for k, v in attrs.get("classes", {}).items()}
+    total = int(stats["class_pixels"].sum())
+    histogram = {
+        classes.get(i, f"id{i}"): round(int(c) / total, 6) for i, c in enumerate(stats["class_pixels"]) if c
+    }
+    cam = attrs.get("camera", {})
+    info: dict[str, Any] = {
+        "key": ref.key,
+        "town": ref.town,
+        "index": ref.index,
+        "split": ref.split,
+        "seed": attrs.get("seed"),
+        "resolution": f"{cam.get('width')}x{cam.get('height')}",
+        "duration_s": duration_s,
+        "frames": n_frames,
+        "render_rate_hz": rate,
+        "labels": root["label_t_us"].shape[0],
+        "label_rate_hz": attrs.get("label_rate_hz"),
+        "vehicle_states": root["vehicle/t_us"].shape[0],
+        "weather": attrs.get("weather"),
+        "depth_min_m": stats["depth_min_m"],
+        "depth_max_m": stats["depth_max_m"],
+        "max_depth_m": max_depth,
+        "far_fraction": round(stats["far_fraction"], 6),
+        "class_histogram": dict(sorted(histogram.items(), key=lambda kv: -kv[1])),
+        "events": None,
+        "event_rate_hz": None,
+        "contrast_threshold_pos": None,
+        "contrast_threshold_neg": None,
+    }
+    if ref.events_path.exists():
+        from eventsim.formats.events_h5 import EventsReader
+
+        with EventsReader(ref.events_path) as reader:
+            n_events = len(reader)
+            ev_attrs = dict(reader.attrs)
+        info.update(
+            events=n_events,
+            event_rate_hz=n_events / duration_s,
+            contrast_threshold_pos=_float(ev_attrs.get("contrast_threshold_pos")),
+            contrast_threshold_neg=_float(ev_attrs.get("contrast_threshold_neg")),
+        )
+    return info
+
+
+def _float(v: Any) -> float | None:
+    return None if v is None else float(np.asarray(v))
+
+
+def dataset_info(root: Path) -> dict[str, Any]:
+    """Info of every sequence of ``root`` and totals per split and town.
+
+    A sequence that cannot be read is listed under ``unreadable`` with the reason (``validate``
+    says more), so one damaged file does not hide the rest.
+    """
+    refs = find_sequences(root)
+    sequences, unreadable = [], {}
+    for ref in refs:
+        try:
+            sequences.append(sequence_info(ref))
+        except (FormatError, OSError, KeyError) as exc:
+            unreadable[ref.key] = str(exc)
+    splits: dict[str, dict[str, Any]] = {}
+    for s in sequences:
+        tot = splits.setdefault(s["split"], {"sequences": 0, "towns": {}, "duration_s": 0.0, "frames": 0, "labels": 0, "events": 0})
+        tot["sequences"] += 1
+        tot["towns"][s["town"]] = tot["towns"].get(s["town"], 0) + 1
+        for k in ("duration_s", "frames", "labels"):
+            tot[k] += s[k]
+        tot["events"] += s["events"] or 0
+    for tot in splits.values():
+        tot["event_rate_hz"] = tot["events"] / tot["duration_s"] if tot["duration_s"] else 0.0
+    return {"root": str(root), "splits": splits, "sequences": sequences, "unreadable": unreadable}
+
+
+def _fmt_events(n: int | None, rate: float | None) -> str:
+    if n is None:
+        return "no events"
+    return f"{n:,} events ({rate / 1e6:.3g} Mev/s)"
+
+
+def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
+    """The short human summary: one line per split, then one per sequence."""
+    lines = [f"dataset {info['root']}"]
+    for split in ("train", "val", "test", *sorted(set(info["splits"]) - {"train", "val", "test"})):
+        tot = info["splits"].get(split)
+        if not tot:
+            continue
+        towns = ", ".join(f"town{t:02d}: {n}" for t, n in sorted(tot["towns"].items()))
+        lines.append(
+            f"{split:5s}  {tot['sequences']} sequences ({towns}), {tot['duration_s']:.1f} s, {tot['frames']} frames, "
+            f"{tot['labels']} labels, {_fmt_events(tot['events'], tot['event_rate_hz'])}"
+        )
+    for s in info["sequences"]:
+        c = s["contrast_threshold_pos"]
+        thr = "" if c is None else f", C={c:.3f}" + ("" if s["contrast_threshold_neg"] == c else f"/{s['contrast_threshold_neg']:.3f}")
+        dr = "depth n/a" if s["depth_min_m"] is None else f"depth {s['depth_min_m']:.1f}-{s['depth_max_m']:.1f} m"
+        top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
+        lines.append(
+            f"  {s['key']} [{s['split']}] {s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz, "
+            f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "
+            f"(far {100 * s['far_fraction']:.0f}%), {top}"
+        )
+    for key, reason in info["unreadable"].items():
+        lines.append(f"  {key}: unreadable: {reason}")
+    return "\n".join(lines)

@@ -1,0 +1,369 @@
+"""``eventsim validate``: every file of a dataset against ``dataset.json`` and against its schema.
+
+Unlike the readers, which stop at the first problem, validation collects every problem it can
+find and reports each as ``path: reason``. Checks, per sequence:
+
+* manifest: the folder and every listed file exist, with the recorded size and sha256; files and
+  folders on disk that the manifest does not list; leftover ``.partial`` output.
+* ``render.zarr``: format tag; every array present with its dtype and a shape consistent with the
+  others; every chunk decodes; ``t_us``, ``label_t_us`` and ``vehicle/t_us`` strictly increase;
+  every label time is a frame time; depth finite and in (0, max_depth_m]; class ids known.
+* ``events.h5``: datasets present with the DSEC dtypes and equal lengths; events sorted by time
+  and inside the sensor; polarity 0/1; ``ms_to_idx[k]`` is the first event with t >= 1000 k;
+  events inside the render clock; sensor size equal to the camera's.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from eventsim.errors import FormatError
+from eventsim.formats.events_h5 import EVENTS_FORMAT
+from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
+from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, VEHICLE_FIELDS
+from eventsim.tools.dataset import EVENTS_NAME, SequenceRef, find_sequences
+
+__all__ = ["Problem", "validate_dataset", "validate_render", "validate_events"]
+
+_BLOCK = 50  # rows (frames) read at once
+_EVENT_BLOCK = 1 << 22  # events read at once
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong: the file (or folder) and why."""
+
+    path: Path
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.reason}"
+
+
+class _Report:
+    def __init__(self) -> None:
+        self.problems: list[Problem] = []
+
+    def add(self, path: Path, reason: str) -> None:
+        self.problems.append(Problem(Path(path), reason))
+
+
+def _blocks(arr: Any, block: int):
+    for s in range(0, arr.shape[0], block):
+        yield arr[s : s + block]
+
+
+# --- render.zarr
+
+
+def _render_schema() -> dict[str, tuple[Any, Callable[[int, int, int, int, int], tuple[int, ...]]]]:
+    """name -> (dtype, shape from (T, N, M, H, W)); the layout of docs/FORMAT.md."""
+    schema: dict[str, tuple[Any, Callable]] = {
+        "intensity": (np.uint8, lambda T, N, M, H, W: (T, H, W)),
+        "t_us": (np.int64, lambda T, N, M, H, W: (T,)),
+        "rgb": (np.uint8, lambda T, N, M, H, W: (N, H, W, 3)),
+        "depth": (np.float32, lambda T, N, M, H, W: (N, H, W)),
+        "semantic": (np.uint8, lambda T, N, M, H, W: (N, H, W)),
+        "label_t_us": (np.int64, lambda T, N, M, H, W: (N,)),
+        "vehicle/t_us": (np.int64, lambda T, N, M, H, W: (M,)),
+    }
+    for name, (dtype, trailing) in VEHICLE_FIELDS.items():
+        schema[f"vehicle/{name}"] = (dtype, lambda T, N, M, H, W, tr=trailing: (M, *tr))
+    return schema
+
+
+def _increasing(rep: _Report, path: Path, name: str, t: np.ndarray, strict: bool = True) -> bool:
+    d = np.diff(t.astype(np.int64))
+    bad = np.flatnonzero(d <= 0 if strict else d < 0)
+    if bad.size:
+        i = int(bad[0])
+        what = "strictly increasing" if strict else "sorted (non-decreasing)"
+        rep.add(path, f"{name} is not {what}: {bad.size} violation(s), first at index {i + 1} ({t[i]} -> {t[i + 1]})")
+        return False
+    return True
+
+
+def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Problem], dict[str, Any] | None]:
+    """Problems of one ``render.zarr``, and the facts the events check needs (None if unreadable)."""
+    import zarr
+
+    rep = rep if rep is not None else _Report()
+    path = Path(path)
+    try:
+        root = zarr.open_group(path, mode="r", zarr_format=3)
+    except Exception as exc:  # zarr raises several unrelated types for a damaged store
+        rep.add(path, f"not a readable zarr v3 group ({exc})")
+        return rep.problems, None
+    attrs = dict(root.attrs)
+    if attrs.get("format") != RENDER_FORMAT:
+        rep.add(path, f"format attribute is {attrs.get('format')!r}, expected {RENDER_FORMAT!r}")
+    arrays: dict[str, Any] = {}
+    for name in _render_schema():
+        try:
+            arr = root[name]
+        except KeyError:
+            rep.add(path, f"array {name!r} is missing")
+            continue
+        except Exception as exc:
+            rep.add(path, f"array {name!r} cannot be opened ({exc})")
+            continue
+        if not isinstance(arr, zarr.Array):
+            rep.add(path, f"{name!r} is not an array")
+            continue
+        arrays[name] = arr
+    # sizes from whichever arrays are there, then every array against them
+    dims = {"T": None, "N": None, "M": None, "H": None, "W": None}
+    if "intensity" in arrays and arrays["intensity"].ndim == 3:
+        dims["T"], dims["H"], dims["W"] = arrays["intensity"].shape
+    cam = attrs.get("camera", {})
+    dims["H"] = dims["H"] if dims["H"] is not None else cam.get("height")
+    dims["W"] = dims["W"] if dims["W"] is not None else cam.get("width")
+    for key, name in (("T", "t_us"), ("N", "label_t_us"), ("M", "vehicle/t_us")):
+        if dims[key] is None and name in arrays:
+            dims[key] = arrays[name].shape[0]
+    if "label_t_us" in arrays:
+        dims["N"] = arrays["label_t_us"].shape[0]
+    if "vehicle/t_us" in arrays:
+        dims["M"] = arrays["vehicle/t_us"].shape[0]
+    if cam and (cam.get("width"), cam.get("height")) != (dims["W"], dims["H"]):
+        rep.add(path, f"camera attribute says {cam.get('width')}x{cam.get('height')} but intensity is {dims['W']}x{dims['H']}")
+    good: dict[str, Any] = {}
+    for name, (dtype, shape_of) in _render_schema().items():
+        arr = arrays.get(name)
+        if arr is None:
+            continue
+        ok = True
+        if arr.dtype != np.dtype(dtype):
+            rep.add(path, f"{name} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
+            ok = False
+        if None not in dims.values():
+            want = shape_of(*(dims[k] for k in "TNMHW"))
+            if tuple(arr.shape) != want:
+                rep.add(path, f"{name} has shape {tuple(arr.shape)}, expected {want}")
+                ok = False
+        if ok:
+            good[name] = arr
+    # content: decode every chunk once, checking values on the way
+    values: dict[str, np.ndarray] = {}
+    max_depth = float(attrs.get("max_depth_m", 1000.0))
+    classes = {int(k) for k in attrs.get("classes", {})}
+    for name, arr in good.items():
+        try:
+            if name == "depth":
+                for i, d in enumerate(_blocks(arr, _BLOCK)):
+                    bad = ~np.isfinite(d) | (d <= 0) | (d > max_depth)
+                    if bad.any():
+                        frame = i * _BLOCK + int(np.argmax(bad.reshape(len(d), -1).any(axis=1)))
+                        rep.add(path, f"depth has {int(bad.sum())} value(s) that are NaN, infinite, <= 0 or > max_depth_m {max_depth} (first in label {frame})")
+                        break
+            elif name == "semantic":
+                seen = np.zeros(256, bool)
+                for s in _blocks(arr, _BLOCK):
+                    seen[np.unique(s)] = True
+                unknown = sorted(set(np.flatnonzero(seen).tolist()) - classes) if classes else []
+                if unknown:
+                    rep.add(path, f"semantic has class id(s) {unknown} not in the classes attribute")
+            elif arr.ndim >= 3:
+                for _ in _blocks(arr, _BLOCK):
+                    pass
+            else:
+                values[name] = arr[:]
+                if values[name].dtype.kind == "f" and not np.all(np.isfinite(values[name])):
+                    rep.add(path, f"{name} has NaN or infinite values")
+        except Exception as exc:  # a damaged chunk: zarr/numcodecs raise codec-specific errors
+            rep.add(path, f"{name} cannot be decoded ({type(exc).__name__}: {exc})")
+    for name in ("t_us", "label_t_us", "vehicle/t_us"):
+        if name in values:
+            _increasing(rep, path, name, values[name])
+    if "t_us" in values and "label_t_us" in values:
+        t, lt = values["t_us"], values["label_t_us"]
+        missing = ~np.isin(lt, t)
+        if missing.any():
+            rep.add(path, f"{int(missing.sum())} label time(s) are not frame times in t_us (first: label_t_us {int(lt[missing][0])})")
+    facts = None
+    if "t_us" in values and dims["W"] is not None:
+        facts = {"t_us": values["t_us"], "width": dims["W"], "height": dims["H"]}
+    return rep.problems, facts
+
+
+# --- events.h5
+
+_EVENT_DTYPES = {"events/x": np.uint16, "events/y": np.uint16, "events/t": np.uint32, "events/p": np.uint8}
+
+
+def validate_events(path: Path, render_facts: dict[str, Any] | None = None, rep: _Report | None = None) -> list[Problem]:
+    """Problems of one ``events.h5`` (DSEC layout), optionally against its render's clock and size."""
+    import h5py
+    import hdf5plugin  # noqa: F401  (registers the Blosc filter)
+
+    rep = rep if rep is not None else _Report()
+    path = Path(path)
+    try:
+        f = h5py.File(path, "r")
+    except Exception as exc:
+        rep.add(path, f"not a readable HDF5 file ({exc})")
+        return rep.problems
+    with f:
+        present = {}
+        for name, dtype in {**_EVENT_DTYPES, "ms_to_idx": np.uint64, "t_offset": np.int64}.items():
+            if name not in f:
+                rep.add(path, f"dataset {name!r} is missing")
+                continue
+            ds = f[name]
+            if not isinstance(ds, h5py.Dataset):
+                rep.add(path, f"{name!r} is not a dataset")
+                continue
+            if ds.dtype != np.dtype(dtype):
+                rep.add(path, f"{name} has dtype {ds.dtype}, expected {np.dtype(dtype)}")
+                continue
+            present[name] = ds
+        lengths = {n: present[n].shape[0] for n in _EVENT_DTYPES if n in present and present[n].ndim == 1}
+        for n in _EVENT_DTYPES:
+            if n in present and present[n].ndim != 1:
+                rep.add(path, f"{n} must be 1-D, has shape {present[n].shape}")
+        if len(set(lengths.values())) > 1:
+            rep.add(path, "events/x, y, t, p differ in length: " + ", ".join(f"{n} {k}" for n, k in lengths.items()))
+        fmt = f.attrs.get("format")
+        fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
+        if fmt != EVENTS_FORMAT:
+            rep.add(path, f"format attribute is {fmt!r}, expected {EVENTS_FORMAT!r}")
+        width = _attr_int(f.attrs, "width")
+        height = _attr_int(f.attrs, "height")
+        if width is None or height is None:
+            rep.add(path, "root attributes width and height are missing")
+        if render_facts is not None and width is not None and (width, height) != (render_facts["width"], render_facts["height"]):
+            rep.add(path, f"sensor size {width}x{height} differs from the render's {render_facts['width']}x{render_facts['height']}")
+        t_offset = 0
+        if "t_offset" in present:
+            if present["t_offset"].shape != ():
+                rep.add(path, f"t_offset must be a scalar, has shape {present['t_offset'].shape}")
+            else:
+                t_offset = int(present["t_offset"][()])
+        try:
+            _check_event_values(rep, path, present, lengths, width, height, t_offset, render_facts)
+        except Exception as exc:  # a damaged chunk: h5py raises OSError with the filter's message
+            rep.add(path, f"events cannot be decoded ({type(exc).__name__}: {exc})")
+    return rep.problems
+
+
+def _attr_int(attrs: Any, name: str) -> int | None:
+    try:
+        return int(np.asarray(attrs[name]))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _check_event_values(rep, path, present, lengths, width, height, t_offset, render_facts) -> None:
+    n = min(lengths.values()) if lengths else 0
+    t_all = None
+    if "events/t" in present and present["events/t"].ndim == 1:
+        t_all = present["events/t"][:n].astype(np.int64)
+        _increasing(rep, path, "events/t", t_all, strict=False)
+        if render_facts is not None and n:
+            t_frames = render_facts["t_us"]
+            lo, hi = int(t_all[0]) + t_offset, int(t_all[-1]) + t_offset
+            if t_frames.size and (lo < int(t_frames[0]) or hi > int(t_frames[-1])):
+                rep.add(path, f"events span {lo}..{hi} us, outside the frames' {int(t_frames[0])}..{int(t_frames[-1])} us")
+    for name, limit, what in (("events/x", width, "width"), ("events/y", height, "height"), ("events/p", 2, "polarity")):
+        if name not in present or present[name].ndim != 1 or limit is None:
+            continue
+        ds = present[name]
+        n_bad, first = 0, None
+        for s in range(0, n, _EVENT_BLOCK):
+            v = ds[s : min(n, s + _EVENT_BLOCK)]
+            bad = np.flatnonzero(v >= limit)
+            if bad.size and first is None:
+                first = s + int(bad[0])
+            n_bad += bad.size
+        if n_bad:
+            rule = "must be 0 or 1" if what == "polarity" else f"must be < {what} {limit}"
+            rep.add(path, f"{name}: {n_bad} value(s) out of bounds ({rule}), first at event {first}")
+    if "ms_to_idx" in present and t_all is not None:
+        ms = present["ms_to_idx"][:].astype(np.int64)
+        if ms.ndim != 1:
+            rep.add(path, f"ms_to_idx must be 1-D, has shape {ms.shape}")
+            return
+        want = np.searchsorted(t_all, 1000 * np.arange(ms.size, dtype=np.int64), side="left")
+        wrong = np.flatnonzero(ms != want)
+        if wrong.size:
+            k = int(wrong[0])
+            rep.add(path, f"ms_to_idx is wrong at {wrong.size} entr(ies): ms_to_idx[{k}] = {ms[k]}, the first event with t >= {1000 * k} us is {want[k]}")
+        if n and ms.size and ms.size - 1 < int(t_all[-1]) // 1000:
+            rep.add(path, f"ms_to_idx has {ms.size} entries and does not cover the last event at t = {int(t_all[-1])} us")
+
+
+# --- the dataset
+
+
+def _check_manifest_files(rep: _Report, ref: SequenceRef, checksums: bool) -> set[str]:
+    listed = ref.entry.get("files", {})
+    if not ref.entry:
+        rep.add(ref.path, f"sequence folder is not listed in {MANIFEST_NAME}")
+    elif not ref.path.is_dir():
+        rep.add(ref.path, f"listed in {MANIFEST_NAME} but the folder is missing")
+        return set()
+    for name, want in listed.items():
+        p = ref.path / name
+        if not p.exists():
+            rep.add(p, f"listed in {MANIFEST_NAME} but missing")
+            continue
+        if not checksums:
+            continue
+        try:
+            got = file_digest(p)
+        except OSError as exc:
+            rep.add(p, f"cannot be read ({exc.strerror})")
+            continue
+        if got["size"] != want.get("size"):
+            rep.add(p, f"size {got['size']} bytes differs from {want.get('size')} in {MANIFEST_NAME} (truncated or replaced)")
+        elif got["sha256"] != want.get("sha256"):
+            rep.add(p, f"sha256 {got['sha256'][:12]}... differs from {str(want.get('sha256'))[:12]}... in {MANIFEST_NAME} (content changed)")
+    if ref.path.is_dir():
+        for child in sorted(ref.path.iterdir()):
+            if child.name.endswith(".partial"):
+                rep.add(child, "leftover partial output of an interrupted run (rerun the stage to finish it)")
+            elif child.name not in listed and ref.entry and child.name in (RENDER_NAME, EVENTS_NAME):
+                rep.add(child, f"not recorded in {MANIFEST_NAME}")
+    return set(listed)
+
+
+def validate_dataset(root: Path, *, checksums: bool = True) -> list[Problem]:
+    """Every problem of dataset folder ``root``, in sequence order; empty if it is sound.
+
+    Args:
+        root: the dataset folder (with ``dataset.json``).
+        checksums: also compare sizes and sha256 with the manifest (reads every byte).
+    """
+    root = Path(root)
+    rep = _Report()
+    if not root.is_dir():
+        rep.add(root, "no such dataset folder")
+        return rep.problems
+    if not (root / MANIFEST_NAME).exists():
+        rep.add(root / MANIFEST_NAME, "missing (every dataset folder has one; run `eventsim render`)")
+        manifest = {"sequences": {}}
+    else:
+        try:
+            manifest = load_manifest(root)
+        except FormatError as exc:
+            rep.add(root / MANIFEST_NAME, str(exc).split(": ", 1)[-1])
+            manifest = {"sequences": {}}
+    try:
+        refs = find_sequences(root, manifest)
+    except FormatError as exc:
+        rep.add(root / MANIFEST_NAME, str(exc).split(": ", 1)[-1])
+        return rep.problems
+    if not refs:
+        rep.add(root, "no sequences (no townNN/seq_NNNN folders and none listed)")
+    for ref in refs:
+        _check_manifest_files(rep, ref, checksums)
+        facts = None
+        if ref.render_path.exists():
+            _, facts = validate_render(ref.render_path, rep)
+        elif ref.path.is_dir() and RENDER_NAME not in ref.entry.get("files", {}):
+            rep.add(ref.render_path, "missing (every sequence has one)")
+        if ref.events_path.exists():
+            validate_events(ref.events_path, facts, rep)
+    return rep.problems

@@ -1,0 +1,189 @@
+"""`benchmark run --profile smoke` end to end on a tiny generated dataset, and resume after interruption.
+
+The dataset is generated once per module through the eventsim stages (render, convert) by the run itself.
+"""
+
+import csv
+import dataclasses
+import importlib.util
+import json
+import re
+import sys
+
+import pytest
+import torch
+from click.testing import CliRunner
+
+from benchmark.cli import main
+from benchmark.profiles import MODEL_NAMES, PROFILES
+from benchmark.train import model_dir, train_model
+
+SMOKE = PROFILES["smoke"]
+
+
+@pytest.fixture(scope="module")
+def smoke_run(tmp_path_factory):
+    base = tmp_path_factory.mktemp("bench")
+    data, run = base / "data", base / "run"
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(run)], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return data, run
+
+
+def test_every_stage_ran_and_left_its_files(smoke_run):
+    data, run = smoke_run
+    manifest = json.loads((data / "dataset.json").read_text())
+    expected = SMOKE.data.expected_sequences()
+    assert set(manifest["sequences"]) == set(expected)
+    for key, split in expected.items():
+        seq = manifest["sequences"][key]
+        assert seq["split"] == split and {"render.zarr", "events.h5"} <= set(seq["files"]), key
+    results = json.loads((run / "results.json").read_text())
+    assert results["data"]["stages"]["render_s"] > 0 and results["data"]["stages"]["convert_s"] > 0
+    assert results["data"]["manifest_sha256"] and results["versions"]["torch"] and results["machine"]["cpus"]
+    for name in MODEL_NAMES:
+        t = results["training"][name]
+        assert t["iterations"] == SMOKE.iterations and t["best_iteration"] > 0, name
+        history = (model_dir(run, name) / "history.jsonl").read_text().splitlines()
+        assert len(history) == SMOKE.iterations
+        for ckpt in ("last.pt", "best.pt", "final.pt"):
+            torch.load(model_dir(run, name) / ckpt, weights_only=True)
+    if importlib.util.find_spec("tensorboard") is not None:
+        assert any((run / "tensorboard" / "ramnet").iterdir())
+    ev = results["evaluation"]
+    for rate in ("5.0", "1.0"):
+        per = ev["per_index"][rate]
+        assert set(per) == set(MODEL_NAMES), rate
+        assert ev["constant"][rate]["frames"] > 0
+        k = int(round(25 / float(rate)))
+        assert set(per["ramnet"]) >= {"0", "1", str(k)}  # after the frame, after a grid, the grid at the frame time
+        assert set(per["i"]) == {"0"} and set(per["ei-ff"]) == {"0"}
+        assert "1" in per["e"] and "1" in per["ei"]
+    for name in MODEL_NAMES:
+        assert ev["timing_ms"][name], name
+    assert ev["timing_ms"]["ramnet"].keys() == {"voxel", "image"}
+    assert len(results["claims"]) >= 4
+
+
+def test_report_tables_are_filled(smoke_run):
+    _, run = smoke_run
+    for name in ("fig4b.png", "fig4c.png", "qualitative.png"):
+        assert (run / name).stat().st_size > 1000, name
+    rows = list(csv.DictReader(open(run / "per_frame.csv")))
+    assert {r["model"] for r in rows} == set(MODEL_NAMES) | {"constant"}
+    assert all(r["abs_rel"] for r in rows)
+    md = (run / "results.md").read_text()
+    tables = re.split(r"\n## ", md)
+    n_tables = 0
+    for section in tables:
+        lines = [l for l in section.splitlines() if l.startswith("| ") and not l.startswith("|---")]
+        if not lines:
+            continue
+        n_tables += 1
+        body = lines[1:]
+        assert body, f"empty table in section {section.splitlines()[0]!r}"
+        for line in body:
+            cells = [c.strip() for c in line.strip("|").split("|")[1:]]
+            assert any(c not in ("–", "") for c in cells), f"row without a value: {line}"
+    assert n_tables >= 6
+    assert "0.198" in md  # the paper's RAM Net value beside ours
+
+
+def test_rerun_reuses_everything(smoke_run):
+    data, run = smoke_run
+    before = {n: (model_dir(run, n) / "final.pt").stat().st_mtime_ns for n in MODEL_NAMES}
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(run), "--models", "ramnet,i"])
+    assert result.exit_code == 0, result.output
+    assert (model_dir(run, "ramnet") / "final.pt").stat().st_mtime_ns == before["ramnet"]
+    assert json.loads((run / "results.json").read_text())["config"]["models"] == ["ramnet", "i"]
+
+
+@pytest.mark.parametrize("name", ["ramnet", "ei"])
+def test_resume_gives_the_same_final_checkpoint(smoke_run, tmp_path, name):
+    data, _ = smoke_run
+    profile = dataclasses.replace(SMOKE, iterations=5, checkpoint_every=2, val_every=2)
+    train_model(name, profile, data, tmp_path / "a", seed=3, progress=False)
+    interrupted = train_model(name, profile, data, tmp_path / "b", seed=3, progress=False, stop_after=3)
+    assert interrupted["interrupted"]
+    assert torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)["iteration"] == 2
+    train_model(name, profile, data, tmp_path / "b", seed=3, progress=False)  # resumes from iteration 2
+    a = torch.load(model_dir(tmp_path / "a", name) / "last.pt", weights_only=True)
+    b = torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)
+    assert a["iteration"] == b["iteration"] == 5
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    assert a["best_iteration"] == b["best_iteration"] and a["best_val"] == b["best_val"]
+    for f in ("final.pt", "best.pt"):
+        sa = torch.load(model_dir(tmp_path / "a", name) / f, weights_only=True)["state_dict"]
+        sb = torch.load(model_dir(tmp_path / "b", name) / f, weights_only=True)["state_dict"]
+        assert all(torch.equal(sa[k], sb[k]) for k in sa), f
+
+
+def test_other_seed_gives_other_weights(smoke_run, tmp_path):
+    data, _ = smoke_run
+    profile = dataclasses.replace(SMOKE, iterations=1)
+    train_model("i", profile, data, tmp_path / "s0", seed=0, progress=False)
+    train_model("i", profile, data, tmp_path / "s1", seed=1, progress=False)
+    a = torch.load(model_dir(tmp_path / "s0", "i") / "last.pt", weights_only=True)["model"]
+    b = torch.load(model_dir(tmp_path / "s1", "i") / "last.pt", weights_only=True)["model"]
+    assert not all(torch.equal(a[k], b[k]) for k in a)
+
+
+class _FakeRay:
+    """Stands in for Ray: records the resources of each remote function and runs the task in-process."""
+
+    def __init__(self):
+        self.options, self.calls, self.initialised = [], [], False
+
+    def is_initialized(self):
+        return self.initialised
+
+    def init(self, **kwargs):
+        self.initialised = True
+        self.init_kwargs = kwargs
+
+    def shutdown(self):
+        self.initialised = False
+
+    def remote(self, **options):
+        self.options.append(options)
+
+        def wrap(fn):
+            fake = self
+
+            class Remote:
+                def remote(self, *args):
+                    fake.calls.append(args)
+                    return fn(*args)
+
+            return Remote()
+
+        return wrap
+
+    def get(self, ref):
+        return ref
+
+
+def test_ray_address_trains_one_task_per_model_with_one_gpu(smoke_run, tmp_path, monkeypatch):
+    data, _ = smoke_run
+    fake = _FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(tmp_path / "r"),
+                                       "--models", "i,ei-ff", "--ray-address", "HOST:6379"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    assert fake.options == [{"num_gpus": 1}] and fake.init_kwargs == {"address": "HOST:6379"}
+    assert [c[0] for c in fake.calls] == ["i", "ei-ff"]
+    assert (model_dir(tmp_path / "r", "ei-ff") / "best.pt").exists() and not fake.initialised
+
+
+def test_ray_address_without_ray_says_how_to_install(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "r"), "--ray-address", "auto"])
+    assert result.exit_code != 0
+    assert "pip install 'eventsim[ray]'" in result.output
+    assert not (tmp_path / "d").exists()  # failed before generating anything
+
+
+def test_unknown_model_is_rejected(tmp_path):
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--models", "ramnet,foo", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "unknown model" in result.output

@@ -1,0 +1,152 @@
+"""convert_sequence and `eventsim convert` on synthetic render.zarr folders."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import zarr
+from click.testing import CliRunner
+
+from eventsim import read_events
+from eventsim.convert.command import convert
+from eventsim.convert.config import ConvertConfig
+from eventsim.convert.sequence import convert_sequence, simulate_frames
+from eventsim.errors import ConfigError, FormatError
+from eventsim.formats.events_h5 import EventsReader, partial_path
+from eventsim.formats.manifest import file_digest, sequence_key
+from eventsim.formats.render_zarr import RenderWriter
+from eventsim.seeds import STAGE_CONVERT, sequence_seed
+
+H, W = 12, 20
+
+
+def frames_for(seed, n):
+    rng = np.random.default_rng(seed)
+    tex = rng.random((H, W + 3 * n))
+    return np.round(20 + 220 * np.stack([tex[:, 3 * k : 3 * k + W] for k in range(n)])).astype(np.uint8)
+
+
+def make_render(path, *, town=1, index=0, n=37, rate_us=2000, seed=0):
+    frames = frames_for(seed, n)
+    t = 1000 + np.arange(n, dtype=np.int64) * rate_us
+    with RenderWriter(path, height=H, width=W, n_frames=n, n_labels=1, n_vehicle=1, attrs={"town": town, "sequence": index}) as w:
+        for k in range(n):
+            w.add_frame(int(t[k]), frames[k])
+        w.add_label(int(t[0]), np.zeros((H, W, 3), np.uint8), np.ones((H, W), np.float32), np.zeros((H, W), np.uint8))
+        w.add_vehicle(0, {"position": np.zeros(3), "quat_wxyz": [1, 0, 0, 0], "lin_vel": np.zeros(3), "ang_vel": np.zeros(3), "speed": 0, "steer": 0, "throttle": 0, "brake": 0})
+    return frames, t
+
+
+def test_convert_sequence_streams_the_same_events_as_one_pass(tmp_path):
+    frames, t = make_render(tmp_path / "render.zarr")
+    cfg = ConvertConfig(frames_per_chunk=5)
+    summary = convert_sequence(tmp_path / "render.zarr", tmp_path / "events.h5", config=cfg, seed=42)
+    ev = read_events(tmp_path / "events.h5")
+    ref = simulate_frames(frames, t, config=ConvertConfig(), seed=42, chunk=len(frames))
+    assert summary["n_events"] == len(ev["t"]) > 1000
+    for k in "xytp":
+        np.testing.assert_array_equal(ev[k], ref[k])
+    with EventsReader(tmp_path / "events.h5") as r:
+        assert r.attrs["contrast_threshold_pos"] == ref["c_pos"] == summary["c_pos"]
+        assert 0.15 <= r.attrs["contrast_threshold_pos"] <= 0.25
+        assert r.attrs["refractory_period_us"] == 100 and r.attrs["seed"] == 42 and r.attrs["town"] == 1
+        assert r.t_offset_us == 1000
+        part = r.slice(5000, 9000)
+        assert np.all((part["t"] >= 5000) & (part["t"] < 9000))
+
+
+def test_noise_options_change_only_what_they_add(tmp_path):
+    frames, t = make_render(tmp_path / "render.zarr", n=11)
+    clean = simulate_frames(frames, t, config=ConvertConfig(), seed=3)
+    noisy = simulate_frames(frames, t, config=ConvertConfig(shot_noise_rate_hz=500.0), seed=3)
+    assert noisy["c_pos"] == clean["c_pos"] and len(noisy["t"]) > len(clean["t"])
+    convert_sequence(tmp_path / "render.zarr", tmp_path / "events.h5", config=ConvertConfig(shot_noise_rate_hz=500.0, frames_per_chunk=3), seed=3)
+    ev = read_events(tmp_path / "events.h5")
+    for k in "xytp":
+        np.testing.assert_array_equal(ev[k], noisy[k])
+
+
+def _bad(tmp_path, damage, match):
+    make_render(tmp_path / "render.zarr")
+    damage(tmp_path / "render.zarr")
+    with pytest.raises(FormatError, match=match):
+        convert_sequence(tmp_path / "render.zarr", tmp_path / "events.h5", config=ConvertConfig(), seed=1)
+    assert not (tmp_path / "events.h5").exists() and not partial_path(tmp_path / "events.h5").exists()
+
+
+def test_non_increasing_t_us(tmp_path):
+    def damage(p):
+        arr = zarr.open_array(p / "t_us", mode="r+")
+        t = arr[:]
+        t[10] = t[9]
+        arr[:] = t
+
+    _bad(tmp_path, damage, "render.zarr: t_us is not strictly increasing")
+
+
+def test_missing_intensity(tmp_path):
+    _bad(tmp_path, lambda p: shutil.rmtree(p / "intensity"), "render.zarr: array 'intensity' is missing")
+
+
+def test_float_intensity_with_nan(tmp_path):
+    def damage(p):
+        g = zarr.open_group(p, mode="r+")
+        data = g["intensity"][:].astype(np.float32)
+        data[3, 2, 2] = np.nan
+        del g["intensity"]
+        g.create_array("intensity", data=data)
+
+    _bad(tmp_path, damage, "intensity has dtype float32")
+
+
+def test_foreign_render(tmp_path):
+    (tmp_path / "render.zarr").mkdir()
+    (tmp_path / "render.zarr" / "zarr.json").write_text("{}")
+    with pytest.raises(FormatError, match="render.zarr"):
+        convert_sequence(tmp_path / "render.zarr", tmp_path / "events.h5", config=ConvertConfig(), seed=1)
+    assert not (tmp_path / "events.h5").exists()
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="threshold_range"):
+        ConvertConfig(threshold_range=(0.3, 0.2))
+    with pytest.raises(ConfigError, match="refractory_us"):
+        ConvertConfig(refractory_us=-1)
+    cfg = ConvertConfig(threshold_sigma=0.03)
+    assert ConvertConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_cli_converts_records_skips_and_overwrites(tmp_path):
+    data = tmp_path / "DATA"
+    make_render(data / sequence_key(1, 0) / "render.zarr", town=1, index=0, seed=1)
+    make_render(data / sequence_key(5, 3) / "render.zarr", town=5, index=3, seed=2)
+    runner = CliRunner()
+    res = runner.invoke(convert, [str(data), "--seed", "9"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    manifest = json.loads((data / "dataset.json").read_text())
+    for town, index in ((1, 0), (5, 3)):
+        key = sequence_key(town, index)
+        path = data / key / "events.h5"
+        assert manifest["sequences"][key]["files"]["events.h5"] == file_digest(path)
+        with EventsReader(path) as r:
+            assert r.attrs["seed"] == sequence_seed(9, town, index, stage=STAGE_CONVERT)
+            assert r.attrs["source_sha256"] == file_digest(data / key / "render.zarr")["sha256"]
+    assert manifest["configs"]["convert"]["master_seed"] == 9
+    mtime = (data / sequence_key(1, 0) / "events.h5").stat().st_mtime_ns
+    res = runner.invoke(convert, [str(data), "--seed", "9", "--dry-run"], catch_exceptions=False)
+    assert res.output.strip() == ""  # everything up to date
+    res = runner.invoke(convert, [str(data), "--seed", "9", "--refractory-us", "50", "--dry-run"], catch_exceptions=False)
+    assert len(res.output.split()) == 2  # a changed setting makes both stale
+    res = runner.invoke(convert, [str(data), "--seed", "9", "--overwrite"], catch_exceptions=False)
+    assert res.exit_code == 0
+    assert (data / sequence_key(1, 0) / "events.h5").stat().st_mtime_ns != mtime
+    again = json.loads((data / "dataset.json").read_text())
+    assert again["sequences"][sequence_key(1, 0)]["files"]["events.h5"] == manifest["sequences"][sequence_key(1, 0)]["files"]["events.h5"]  # same bytes
+
+
+def test_cli_missing_folder_is_one_clear_error(tmp_path):
+    from eventsim.cli import main
+
+    res = CliRunner().invoke(main, ["convert", str(tmp_path / "nope")])
+    assert res.exit_code == 2 and "nope: no such dataset folder" in res.output

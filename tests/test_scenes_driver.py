@@ -1,0 +1,111 @@
+"""The ego car follows its route on every town: on the road, upright, varying speed, stops, turns; deterministic."""
+
+import mujoco
+import numpy as np
+import pytest
+
+import scenes
+
+CAM = scenes.CameraConfig()
+AREAS = [(1, None), (2, None), (3, None), (5, "val"), (5, "test")]
+SECONDS = 32.0
+
+
+def _drive(town, split, seed, seconds, every=100):
+    sc = scenes.build_scene(town, seed=seed, camera=CAM, split=split)
+    m = sc.compile()
+    d = mujoco.MjData(m)
+    drv = sc.make_driver(m, d, np.random.default_rng(seed))
+    rows = []
+    for i in range(int(round(seconds / m.opt.timestep))):
+        drv.step()
+        if i % every == 0:
+            st = drv.vehicle_state()
+            rows.append(np.r_[d.time, st["position"], st["quat_wxyz"], st["lin_vel"], st["ang_vel"], st["speed"], st["steer"],
+                              st["throttle"], st["brake"]])
+    return sc, m, d, drv, np.array(rows)
+
+
+@pytest.fixture(scope="module", params=AREAS, ids=lambda a: f"town{a[0]}{a[1] or ''}")
+def run(request):
+    town, split = request.param
+    return _drive(town, split, seed=11, seconds=SECONDS)
+
+
+def test_vehicle_state_shapes(run):
+    _, _, _, drv, _ = run
+    st = drv.vehicle_state()
+    for k, n in (("position", 3), ("quat_wxyz", 4), ("lin_vel", 3), ("ang_vel", 3)):
+        assert st[k].shape == (n,) and st[k].dtype == np.float64
+    for k in ("speed", "steer", "throttle", "brake"):
+        assert isinstance(st[k], float)
+    assert 0 <= st["throttle"] <= 1 and 0 <= st["brake"] <= 1
+
+
+def test_stays_on_road_and_upright(run):
+    sc, m, d, drv, rows = run
+    pos, quat = rows[:, 1:4], rows[:, 4:8]
+    assert sc._layout.on_road(pos[:, :2], margin=-0.5).all(), "ego car left the carriageway"
+    # distance to the planned lane stays small
+    route = sc._plan.ego.xy
+    err = np.sqrt(((pos[:, None, :2] - route[None]) ** 2).sum(-1)).min(1)
+    assert err.max() < 1.3
+    w, x, y, z = quat.T
+    up_z = 1 - 2 * (x * x + y * y)  # z component of the body's z axis
+    assert up_z.min() > 0.98, "ego car tilted or flipped"
+    assert np.abs(pos[:, 2]).max() < 0.05
+    assert np.isfinite(rows).all()
+
+
+def test_varied_speed_stops_and_turns(run):
+    _, _, _, _, rows = run
+    t, speed, steer, yaw_rate = rows[:, 0], rows[:, 14], rows[:, 15], rows[:, 13]
+    assert speed.max() > 7.0, "never got up to speed"
+    assert speed.min() > -0.3, "drove backwards"
+    moving_then_stopped = (speed < 0.05) & (t > 3.0)
+    assert moving_then_stopped.any(), "no stop"
+    assert np.abs(steer).max() > 0.15 or np.abs(yaw_rate).max() > 0.3, "no turn"
+    heading_change = np.abs(np.cumsum(yaw_rate) * 0.1).max()
+    assert heading_change > np.radians(60), "no turn"
+    assert rows[:, 16].max() > 0.5 and rows[:, 17].max() > 0.5  # throttle and brake both used
+
+
+def test_traffic_and_pedestrians_move(run):
+    sc, m, d, drv, _ = run
+    assert m.nmocap == sc.meta["n_traffic"] + sc.meta["n_pedestrians"]
+    assert (np.abs(d.mocap_pos[:, 2]) < 1.0).all()  # all placed in the world (not parked at z=-50)
+    before = d.mocap_pos.copy()
+    for _ in range(500):
+        drv.step()
+    moved = np.linalg.norm(d.mocap_pos - before, axis=1) > 0.2
+    assert moved.sum() >= 0.5 * m.nmocap
+
+
+def test_reset_restores_start(run):
+    sc, m, d, drv, rows = run
+    drv.reset()
+    assert d.time == 0.0
+    assert np.allclose(drv.vehicle_state()["position"][:2], sc._plan.ego.xy[0])
+
+
+def test_physics_step_cost():
+    import time
+
+    sc = scenes.build_scene(1, seed=3, camera=CAM)
+    m = sc.compile()
+    d = mujoco.MjData(m)
+    drv = sc.make_driver(m, d, np.random.default_rng(3))
+    for _ in range(500):
+        drv.step()
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        mujoco.mj_step(m, d)
+    assert (time.perf_counter() - t0) / 2000 < 400e-6  # typically ~50 us; loose for a shared machine
+
+
+def test_deterministic():
+    a = _drive(2, None, seed=5, seconds=6.0, every=50)[4]
+    b = _drive(2, None, seed=5, seconds=6.0, every=50)[4]
+    c = _drive(2, None, seed=6, seconds=6.0, every=50)[4]
+    assert np.array_equal(a, b)
+    assert not np.allclose(a[:, 1:4], c[:, 1:4])

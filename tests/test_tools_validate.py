@@ -1,0 +1,118 @@
+"""`eventsim validate` on fresh synthetic data and on deliberately damaged copies."""
+
+import shutil
+
+import h5py
+import hdf5plugin  # noqa: F401
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from eventsim.cli import main
+from eventsim.tools.validate import validate_dataset
+from test_tools_common import make_dataset
+
+SEQ = "town01/seq_0001"
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pristine") / "DATA"
+    make_dataset(root)
+    return root
+
+
+@pytest.fixture
+def data(pristine, tmp_path):
+    root = tmp_path / "DATA"
+    shutil.copytree(pristine, root)
+    return root
+
+
+def _validate(root):
+    result = CliRunner().invoke(main, ["validate", str(root)])
+    return result.exit_code, result.output
+
+
+def test_fresh_dataset_passes(pristine):
+    code, out = _validate(pristine)
+    assert code == 0, out
+    assert out.strip().endswith("OK")
+
+
+def test_flipped_byte_in_a_zarr_chunk(data):
+    chunk = max((p for p in (data / SEQ / "render.zarr" / "intensity").rglob("*") if p.is_file() and p.name != "zarr.json"), key=lambda p: p.stat().st_size)
+    raw = bytearray(chunk.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    chunk.write_bytes(bytes(raw))
+    code, out = _validate(data)
+    assert code == 1
+    assert f"{data / SEQ / 'render.zarr'}: sha256" in out and "content changed" in out
+
+
+def test_truncated_events_file(data):
+    path = data / SEQ / "events.h5"
+    path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    code, out = _validate(data)
+    assert code == 1
+    lines = [line for line in out.splitlines() if line.startswith(str(path))]
+    assert any("size" in line and "truncated" in line for line in lines), out
+    assert any("not a readable HDF5 file" in line for line in lines), out
+
+
+def test_missing_array(data):
+    shutil.rmtree(data / SEQ / "render.zarr" / "rgb")
+    code, out = _validate(data)
+    assert code == 1
+    assert f"{data / SEQ / 'render.zarr'}: array 'rgb' is missing" in out
+
+
+def test_unsorted_events(data):
+    path = data / SEQ / "events.h5"
+    with h5py.File(path, "r+") as f:
+        t = f["events/t"][:]
+        t[10], t[500] = t[500], t[10]
+        f["events/t"][:] = t
+    problems = [str(p) for p in validate_dataset(data)]
+    assert any(p.startswith(f"{path}: events/t is not sorted") for p in problems), problems
+    assert any("ms_to_idx is wrong" in p for p in problems), problems
+    assert any(p.startswith(f"{path}: ") and "in dataset.json" in p for p in problems), problems  # size or sha256
+
+
+def test_every_problem_is_reported(data):
+    """Damage in two sequences and two files: all of it is listed, not just the first."""
+    shutil.rmtree(data / "town05/seq_0000/render.zarr/vehicle/speed")
+    with h5py.File(data / SEQ / "events.h5", "r+") as f:
+        x = f["events/x"][:]
+        x[3] = 999
+        f["events/x"][:] = x
+        del f["events/p"]
+    (data / "town05/seq_0001/events.h5").unlink()
+    problems = [str(p) for p in validate_dataset(data, checksums=False)]
+    assert any("array 'vehicle/speed' is missing" in p for p in problems), problems
+    assert any("events/x: 1 value(s) out of bounds (must be < width 32)" in p for p in problems), problems
+    assert any("dataset 'events/p' is missing" in p for p in problems), problems
+    assert any(p == f"{data / 'town05/seq_0001/events.h5'}: listed in dataset.json but missing" for p in problems), problems
+
+
+def test_schema_content_checks(data):
+    import zarr
+
+    root = zarr.open_group(data / SEQ / "render.zarr", mode="r+")
+    t = root["label_t_us"][:]
+    t[2] = t[2] + 1  # not a frame time
+    root["label_t_us"][:] = t
+    d = root["depth"][0]
+    d[0, 0] = np.nan
+    root["depth"][0] = d
+    problems = [str(p) for p in validate_dataset(data, checksums=False)]
+    assert any("label time(s) are not frame times" in p for p in problems), problems
+    assert any(p.startswith(f"{data / SEQ / 'render.zarr'}: depth has 1 value(s) that are NaN") for p in problems), problems
+
+
+def test_unlisted_sequence_and_leftover_partial(data):
+    shutil.copytree(data / SEQ, data / "town02/seq_0000")
+    (data / SEQ / "events.h5.partial").write_bytes(b"half")
+    problems = [str(p) for p in validate_dataset(data)]
+    assert f"{data / 'town02/seq_0000'}: sequence folder is not listed in dataset.json" in problems
+    assert any(p.startswith(f"{data / SEQ / 'events.h5.partial'}: leftover partial output") for p in problems), problems
