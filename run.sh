@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One entry point for a fresh Debian/Ubuntu machine: installs what is missing, then
-#   ./run.sh demo   renders a small default dataset and converts it to events
+#   ./run.sh demo   the benchmark's quick profile: generates its dataset, trains and scores RAM Net and the baselines
 #   ./run.sh test   runs the test suite (what CI runs, through .ci/run)
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -38,8 +38,11 @@ ensure_system
 ensure_python
 case "$cmd" in
   demo)
-    $VENV/bin/eventsim render --town 1 --sequences 2 --seconds 2 --out DATA "$@"
-    $VENV/bin/eventsim render --town 5 --sequences 2 --seconds 2 --out DATA "$@"
+    # The benchmark's TensorBoard logs need tensorboard (optional: without it the losses go to history.jsonl only).
+    $VENV/bin/python -c "import tensorboard" 2>/dev/null || $VENV/bin/pip install -q -e ".[benchmark]" || true
+    # The paper's experiment, quick profile: generates benchmark-data/quick (render + convert), trains the five
+    # models, scores them, writes runs/quick/results.md (under 60 min on a 2-core CPU; README, "Benchmark").
+    $VENV/bin/benchmark run --profile quick "$@"
     ;;
   test)
     # The Ray executor's tests (tests/test_tools_ray.py) need the optional extra; about 10 s from a wheel cache.

@@ -161,10 +161,10 @@ def _is_profile_dataset(data: Path, profile) -> bool:
     """Whether ``data`` was generated for this profile (then missing pieces are generated too)."""
     import json
 
-    from benchmark.data import _expected_render_config
+    from benchmark.data import expected_render_config
 
     manifest = json.loads((data / "dataset.json").read_text())
-    return manifest.get("configs", {}).get("render") == _expected_render_config(profile.data)
+    return manifest.get("configs", {}).get("render") == expected_render_config(profile.data)
 
 
 def _parse_models(_ctx, _param, value: tuple[str, ...]) -> list[str]:

@@ -15,7 +15,7 @@ from typing import Any, Optional
 
 from benchmark.profiles import DataSpec
 
-__all__ = ["ensure_dataset", "check_dataset", "manifest_sha256", "DatasetError"]
+__all__ = ["ensure_dataset", "check_dataset", "expected_render_config", "manifest_sha256", "DatasetError"]
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,8 @@ def manifest_sha256(root: Path) -> str:
     return hashlib.sha256((Path(root) / "dataset.json").read_bytes()).hexdigest()
 
 
-def _expected_render_config(spec: DataSpec) -> dict[str, Any]:
+def expected_render_config(spec: DataSpec) -> dict[str, Any]:
+    """The resolved render config ``eventsim render`` records for ``spec`` (dataset.json ``configs.render``)."""
     from eventsim.render.config import RenderConfig
 
     return RenderConfig(seconds=spec.seconds, width=spec.width, height=spec.height, rate_hz=spec.rate_hz,
@@ -53,7 +54,7 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None) -> dict[str, Any]
     manifest = load_manifest(root)
     sequences = manifest.get("sequences", {})
     if spec is not None:
-        want = _expected_render_config(spec)
+        want = expected_render_config(spec)
         have = manifest.get("configs", {}).get("render")
         if have != want:
             raise DatasetError(f"{root}: rendered with {have}, the profile needs {want}; pass another --data folder or delete this one")

@@ -10,7 +10,8 @@ per recording (released ``test.py``). The frame arrives at the time of the K-th 
   "frame index 5"), and after the frame (index 0);
 * E: after every grid; the grid at the frame time is its index 0 ("the most recent voxel grid");
 * E+I: after every grid stacked with the last frame seen; at a frame time with the new frame (index 0);
-* I and E+I no recurrency: once per frame (index 0 only).
+* I and E+I no recurrency: once per frame (index 0 only); E+I no recurrency reads one voxel grid of the
+  last 200 ms of events (its training input) at every test frame rate, also at 1 Hz.
 
 Metrics (:mod:`benchmark.metrics`) compare the prediction with the label at the grid's time, in metres.
 The first ``warmup_grids`` grids of a recording (10 = the two packages ``test.py`` skips) and every grid
@@ -29,7 +30,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ramnet.baselines import FeedForwardUNet, RecurrentUNet
+from ramnet.baselines import FeedForwardUNet
 from ramnet.datasets import StreamDataset
 from ramnet.ramnet import RAMNet
 from ramnet.representations import DepthEncoding
@@ -39,6 +40,9 @@ from benchmark.metrics import MetricAccumulator, frame_metrics, valid_mask
 __all__ = ["evaluate", "mean_log_depth", "qualitative_picks"]
 
 log = logging.getLogger(__name__)
+
+#: the frame rate of training: E+I no recurrency always sees one grid of the last 1 / 5 Hz = 200 ms.
+TRAIN_FRAME_RATE_HZ = 5.0
 
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
@@ -160,8 +164,10 @@ def evaluate(
     bar = tqdm(total=sum(n_grids.values()) * len(frame_rates_hz), desc="evaluate", unit="grid", dynamic_ncols=True, disable=not progress)
     for r_i, rate in enumerate(frame_rates_hz):
         for key in test_keys:
-            ds = StreamDataset(root, key, frame_rate_hz=rate, window_events=need_window, depth_encoding=depth_encoding)
+            ds = StreamDataset(root, key, frame_rate_hz=rate, depth_encoding=depth_encoding)
             k = ds.k
+            label_t_us = ds.sequence.label_t_us
+            window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
             for runner in runners:
                 runner.reset()
             for i in range(len(ds)):
@@ -170,7 +176,10 @@ def evaluate(
                 has_image = bool(item["has_image"])
                 events = item["events"][None].to(dev)
                 image = item["image"][None].to(dev) if has_image else None
-                window = item["window_events"][None].to(dev) if need_window else None
+                window = None
+                if need_window and has_image:  # the last 200 ms, as in training, at every test frame rate
+                    grid = ds.sequence.voxel_grids(label_t_us[[max(j - window_grids, 0), j]], events.shape[1])[0]
+                    window = torch.from_numpy(grid)[None].to(dev)
                 scored = j > warmup_grids and j >= k
                 gt_m = ds.sequence.depth(np.array([j]))[0, 0] if scored else None
                 pick = qualitative.get((key, j)) if r_i == 0 and has_image else None

@@ -14,7 +14,7 @@ at 25 Hz followed by a frame (5 Hz), full backpropagation through a sample, RAM 
 the frame and after each package's 5th grid, the baselines after the frame only.
 """
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 __all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES"]
@@ -86,7 +86,6 @@ class Profile:
     # --- execution
     threads: int = 1  # torch intra-op threads (docs/PERFORMANCE.md: 1 beats 2 for small ops on the 2-core VM)
     notes: str = ""
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         divisor = 2**self.num_encoders

@@ -152,7 +152,7 @@ def _qualitative_figure(path: Path, qualitative: list[dict[str, Any]], models: l
         lo, hi = 2.0, max_depth_m
 
         def depth_img(d):
-            return np.log(np.clip(np.where(gt >= max_depth_m, max_depth_m, d), lo, hi))
+            return np.log(np.clip(d, lo, hi))
 
         ev = q["events"]
         lim = max(float(np.abs(ev).max()), 1e-6)
@@ -167,7 +167,7 @@ def _qualitative_figure(path: Path, qualitative: list[dict[str, Any]], models: l
             if r == 0:
                 ax.set_title(cols[c], fontsize=8)
         axes[r][0].set_ylabel(f"{q['key']}\ngrid {q['grid']}", fontsize=6)
-    fig.suptitle("test frames, predictions right after the frame (log depth; ground-truth sky shown at max depth)", fontsize=8)
+    fig.suptitle("test frames: predictions right after the frame (log depth, 2 m to max depth; the sky reads max depth)", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

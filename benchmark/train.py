@@ -13,8 +13,9 @@ flip), evaluated every ``val_every`` iterations and at the end.
 Determinism: the weights come from ``torch.manual_seed(seed)`` (released ``train.py:203``); the batch of
 iteration ``i`` is fixed by ``(seed, epoch)`` permutations and the dataset's ``(seed, epoch, index)``
 augmentation, so it depends on nothing else. ``last.pt`` (every ``checkpoint_every`` iterations)
-holds weights, optimizer, iteration, RNG state and the selection so far; a rerun resumes from it and
-ends with the same weights as an uninterrupted run. Checkpoints are plain state dicts, loaded with
+holds weights, optimizer, iteration, RNG state, the selection so far and the training settings; a
+rerun with the same settings resumes from it and ends with the same weights as an uninterrupted run
+(raising only ``iterations`` continues a finished run; other changed settings are an error). Checkpoints are plain state dicts, loaded with
 ``weights_only=True``.
 
 Files under ``RUN_DIR/models/<name>/``: ``last.pt``, ``best.pt`` and ``final.pt`` (the last two are
@@ -95,6 +96,12 @@ def _load_batch(ds: SequenceDataset, picks: list[tuple[int, int]], device: torch
     return {k: v.to(device) for k, v in collate(items).items()}
 
 
+def _fingerprint(profile: Profile) -> str:
+    """The training settings a checkpoint must share to be resumed (all but the iteration count and notes)."""
+    settings = {k: v for k, v in profile.to_dict().items() if k not in ("iterations", "notes")}
+    return json.dumps(settings, sort_keys=True)
+
+
 def _atomic_save(obj: Any, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     torch.save(obj, tmp)
@@ -151,7 +158,7 @@ def train_model(
     done_path = out / "done.json"
     if done_path.exists():
         summary = json.loads(done_path.read_text())
-        if summary.get("iterations") == profile.iterations and summary.get("seed") == seed:
+        if summary.get("iterations") == profile.iterations and summary.get("seed") == seed and summary.get("fingerprint", _fingerprint(profile)) == _fingerprint(profile):
             log.info("%s: already trained (%s), skipped", name, done_path)
             return summary
     dev = torch.device(device)
@@ -168,8 +175,9 @@ def train_model(
     last_path = out / "last.pt"
     if last_path.exists():
         state = torch.load(last_path, map_location=dev, weights_only=True)
-        if state.get("format") != TRAIN_FORMAT or state.get("seed") != seed or state.get("profile") != profile.name:
-            raise ValueError(f"{last_path}: from another run (profile {state.get('profile')}, seed {state.get('seed')}); use another --out")
+        if (state.get("format") != TRAIN_FORMAT or state.get("seed") != seed or state.get("profile") != profile.name
+                or state.get("fingerprint", _fingerprint(profile)) != _fingerprint(profile)):
+            raise ValueError(f"{last_path}: from a run with other settings (profile {state.get('profile')}, seed {state.get('seed')}); use another --out")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"].cpu())
@@ -209,7 +217,7 @@ def train_model(
             bar.set_postfix(loss=f"{loss_value:.4f}", best_val=f"{best_val:.4f}")
             bar.update(1)
             if step % profile.checkpoint_every == 0 or step == profile.iterations:
-                _atomic_save({"format": TRAIN_FORMAT, "profile": profile.name, "seed": seed, "iteration": step,
+                _atomic_save({"format": TRAIN_FORMAT, "profile": profile.name, "fingerprint": _fingerprint(profile), "seed": seed, "iteration": step,
                               "model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
                               "best_val": best_val, "best_iteration": best_iteration, "seconds": seconds}, last_path)
     finally:
@@ -231,6 +239,7 @@ def train_model(
         "val_samples": len(val_indices),
         "device": str(dev),
         "threads": torch.get_num_threads(),
+        "fingerprint": _fingerprint(profile),
     }
     done_path.write_text(json.dumps(summary, indent=1) + "\n")
     return summary

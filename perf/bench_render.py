@@ -15,7 +15,7 @@ Figures go to docs/PERFORMANCE.md. Timings on the CI VM vary by about +-15 %: ru
 import argparse
 import json
 import multiprocessing as mp
-import os
+import platform
 import statistics
 import sys
 import tempfile
@@ -124,7 +124,7 @@ def main() -> None:
               f"{r['wall_s_per_sim_s_1worker']:.1f} | {r['wall_s_per_sim_s_2workers']:.1f} |", file=sys.stderr)
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"machine": os.uname()._asdict(), "results": results}, fh, indent=1)
+            json.dump({"machine": platform.uname()._asdict(), "results": results}, fh, indent=1)
 
 
 if __name__ == "__main__":

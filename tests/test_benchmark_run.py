@@ -21,6 +21,15 @@ from benchmark.train import model_dir, train_model
 SMOKE = PROFILES["smoke"]
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: on the 2-core VM two are far slower on these small ops (docs/PERFORMANCE.md)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     base = tmp_path_factory.mktemp("bench")
@@ -117,6 +126,16 @@ def test_resume_gives_the_same_final_checkpoint(smoke_run, tmp_path, name):
         sa = torch.load(model_dir(tmp_path / "a", name) / f, weights_only=True)["state_dict"]
         sb = torch.load(model_dir(tmp_path / "b", name) / f, weights_only=True)["state_dict"]
         assert all(torch.equal(sa[k], sb[k]) for k in sa), f
+
+
+def test_resume_with_other_settings_is_refused(smoke_run, tmp_path):
+    data, _ = smoke_run
+    profile = dataclasses.replace(SMOKE, iterations=3)
+    train_model("i", profile, data, tmp_path, seed=0, progress=False, stop_after=2)
+    with pytest.raises(ValueError, match="other settings"):
+        train_model("i", dataclasses.replace(profile, lr=0.1), data, tmp_path, seed=0, progress=False)
+    done = train_model("i", dataclasses.replace(profile, iterations=4), data, tmp_path, seed=0, progress=False)
+    assert done["iterations"] == 4  # only the iteration count changed: continues
 
 
 def test_other_seed_gives_other_weights(smoke_run, tmp_path):

@@ -1,0 +1,68 @@
+"""Frame-index bookkeeping of the streaming evaluation, and the claims read from a results table."""
+
+import pytest
+import torch
+
+import ramnet
+from benchmark.evaluate import _Runner
+from benchmark.report import claims
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    """One intra-op thread: on the 2-core VM two are far slower on these small ops (docs/PERFORMANCE.md)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _stream(name, k=5, n=11):
+    torch.manual_seed(0)
+    runner = _Runner(name, ramnet.build_model(name, base_channels=4).eval())
+    out = []
+    with torch.inference_mode():
+        for j in range(1, n + 1):
+            events = torch.randn(1, 5, 16, 16)
+            image = torch.rand(1, 1, 16, 16) if j % k == 0 else None
+            window = torch.randn(1, 5, 16, 16) if image is not None else None
+            out.append([index for index, _ in runner.step(events, image, window, k, j)])
+    return runner, out
+
+
+def test_ramnet_predicts_after_every_grid_and_after_the_frame():
+    runner, out = _stream("ramnet")
+    assert out[:5] == [[1], [2], [3], [4], [5, 0]]  # the grid at the frame time is index K, then the frame: 0
+    assert out[9] == [5, 0] and out[10] == [1]
+    assert set(runner.times) == {"voxel", "image"}
+
+
+def test_baselines_indices():
+    assert _stream("e")[1][:5] == [[1], [2], [3], [4], [0]]  # E's grid at the frame time is its index 0
+    assert _stream("ei")[1][:5] == [[1], [2], [3], [4], [0]]
+    assert _stream("i")[1][:6] == [[], [], [], [], [0], []]
+    assert _stream("ei-ff")[1][:6] == [[], [], [], [], [0], []]
+
+
+def test_ei_holds_the_last_frame():
+    runner, _ = _stream("ei", n=7)
+    assert runner.last_image is not None and runner.last_image.shape == (1, 1, 16, 16)
+
+
+def _table(values):
+    return {"per_index": {5.0: {m: {i: {"abs_rel": v} for i, v in curve.items()} for m, curve in values.items()}},
+            "constant": {5.0: {"abs_rel": 0.5}}}
+
+
+def test_claims_supported_when_the_papers_shape_holds():
+    ev = _table({"ramnet": {0: 0.198, 4: 0.22}, "e": {0: 0.43, 4: 0.43}, "i": {0: 0.208}, "ei": {0: 0.216, 4: 0.35}, "ei-ff": {0: 0.211}})
+    result = claims(ev)
+    assert [c["supported"] for c in result] == [True, True, True, True, True]
+    assert "49% lower than E" in result[0]["ours"]
+
+
+def test_claims_refuted_and_untestable():
+    ev = _table({"ramnet": {0: 0.3, 4: 0.5}, "e": {0: 0.4, 4: 0.4}, "i": {0: 0.2}, "ei": {0: 0.3, 4: 0.25}, "ei-ff": {0: 0.6}})
+    result = claims(ev)
+    assert [c["supported"] for c in result] == [False, False, False, False, False]
+    assert claims(_table({"ramnet": {0: 0.2}}))[0]["supported"] is None
