@@ -3,8 +3,12 @@
 import os
 
 import pytest
+import torch
 
 os.environ.setdefault("LP_NUM_THREADS", "1")
+# One intra-op thread for every test: on the 2-core VM two are far slower on small ops
+# (docs/PERFORMANCE.md), and results then do not depend on the thread count.
+torch.set_num_threads(1)
 
 try:
     from eventsim.gl import check_gl

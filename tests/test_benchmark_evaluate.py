@@ -8,15 +8,6 @@ from benchmark.evaluate import _Runner
 from benchmark.report import claims
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on the 2-core VM two are far slower on these small ops (docs/PERFORMANCE.md)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 def _stream(name, k=5, n=11):
     torch.manual_seed(0)
     runner = _Runner(name, ramnet.build_model(name, base_channels=4).eval())

@@ -21,15 +21,6 @@ from benchmark.train import model_dir, train_model
 SMOKE = PROFILES["smoke"]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    """One intra-op thread: on the 2-core VM two are far slower on these small ops (docs/PERFORMANCE.md)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory):
     base = tmp_path_factory.mktemp("bench")

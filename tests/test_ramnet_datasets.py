@@ -13,8 +13,6 @@ from eventsim.formats import events_h5
 from eventsim.formats.manifest import MANIFEST_FORMAT, save_manifest
 from eventsim.formats.render_zarr import RenderWriter
 
-torch.set_num_threads(1)
-
 H, W = 16, 24
 RENDER_HZ, LABEL_HZ = 500, 25
 SECONDS = 1.24  # 31 label intervals: 6 packages at 5 Hz, 1 at 1 Hz

@@ -5,8 +5,6 @@ import torch
 
 from ramnet.losses import multi_scale_gradient_loss, scale_invariant_loss, sequence_loss
 
-torch.set_num_threads(1)
-
 
 def _maps(seed=0, n=2, h=32, w=40):
     g = torch.Generator().manual_seed(seed)

@@ -6,8 +6,6 @@ import torch
 import ramnet
 from ramnet import DepthEncoding, build_model
 
-torch.set_num_threads(1)
-
 # Measured on the released classes (ramnet-released-code.md Sec. 1): base 32, 3 encoders.
 PAPER_COUNTS = {"ramnet": 14_884_353, "e": 10_710_401, "i": 10_707_201, "ei": 10_711_201, "ei-ff": 4_516_257}
 RAMNET_MODULES = {
