@@ -7,7 +7,6 @@ its manifest: the render config must be the profile's, and every sequence the pr
 there, in the right split, with its events.
 """
 
-import hashlib
 import logging
 import time
 from pathlib import Path
@@ -26,7 +25,9 @@ class DatasetError(ValueError):
 
 def manifest_sha256(root: Path) -> str:
     """sha256 of ``dataset.json``: it holds every file's sha256, so it identifies the data."""
-    return hashlib.sha256((Path(root) / "dataset.json").read_bytes()).hexdigest()
+    from eventsim.formats.manifest import MANIFEST_NAME, file_digest
+
+    return file_digest(Path(root) / MANIFEST_NAME)["sha256"]
 
 
 def expected_render_config(spec: DataSpec) -> dict[str, Any]:

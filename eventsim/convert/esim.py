@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from eventsim.errors import FormatError
+from eventsim.formats.checks import check_strictly_increasing
 
 __all__ = ["EsimState", "log_lut", "new_state", "simulate_chunk", "flush_carry", "check_frames"]
 
@@ -125,10 +126,7 @@ def check_frames(frames: np.ndarray, t_us: np.ndarray, prev_t_us: int | None, wh
     t = np.asarray(t_us)
     if t.shape != (frames.shape[0],):
         raise FormatError(f"{where}: t_us has shape {t.shape}, expected ({frames.shape[0]},)")
-    full = t if prev_t_us is None else np.concatenate([[prev_t_us], t])
-    if full.size > 1 and not np.all(np.diff(full) > 0):
-        bad = int(np.argmin(np.diff(full) > 0))
-        raise FormatError(f"{where}: t_us is not strictly increasing ({full[bad]} -> {full[bad + 1]})")
+    check_strictly_increasing(t, where, "t_us", before=prev_t_us)
 
 
 def simulate_chunk(

@@ -15,11 +15,13 @@ import zarr
 from zarr.codecs import BloscCodec, BloscShuffle
 
 from eventsim.errors import FormatError
+from eventsim.formats.checks import check_strictly_increasing
 
 __all__ = [
     "RENDER_FORMAT",
     "RENDER_NAME",
     "VEHICLE_FIELDS",
+    "render_schema",
     "RenderWriter",
     "open_render",
     "partial_path",
@@ -28,15 +30,6 @@ __all__ = [
 RENDER_FORMAT = "eventsim-render/1"
 RENDER_NAME = "render.zarr"
 
-# name -> (dtype, trailing shape after the time axis; "HW" stands for the image size)
-_FRAME_ARRAYS = {
-    "intensity": (np.uint8, "HW"),
-}
-_LABEL_ARRAYS = {
-    "rgb": (np.uint8, "HW3"),
-    "depth": (np.float32, "HW"),
-    "semantic": (np.uint8, "HW"),
-}
 VEHICLE_FIELDS = {
     "position": (np.float64, (3,)),
     "quat_wxyz": (np.float64, (4,)),
@@ -62,12 +55,30 @@ def partial_path(path: Path) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def _trailing(spec: Any, height: int, width: int) -> tuple[int, ...]:
-    if spec == "HW":
-        return (height, width)
-    if spec == "HW3":
-        return (height, width, 3)
-    return tuple(spec)
+def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, width: int) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    """Every array of render.zarr: name -> (dtype, shape), in writing order (docs/FORMAT.md).
+
+    The one definition of the layout: the writer creates these arrays, :func:`open_render` and
+    ``eventsim validate`` check against them.
+    """
+    schema: dict[str, tuple[Any, tuple[int, ...]]] = {
+        "intensity": (np.uint8, (n_frames, height, width)),
+        "t_us": (np.int64, (n_frames,)),
+        "rgb": (np.uint8, (n_labels, height, width, 3)),
+        "depth": (np.float32, (n_labels, height, width)),
+        "semantic": (np.uint8, (n_labels, height, width)),
+        "label_t_us": (np.int64, (n_labels,)),
+        "vehicle/t_us": (np.int64, (n_vehicle,)),
+    }
+    for name, (dtype, trailing) in VEHICLE_FIELDS.items():
+        schema[f"vehicle/{name}"] = (dtype, (n_vehicle, *trailing))
+    return schema
+
+
+def _rows_per_chunk(name: str, shape: tuple[int, ...]) -> int:
+    if len(shape) < 3:
+        return _VEHICLE_PER_CHUNK
+    return _FRAMES_PER_CHUNK if name == "intensity" else _LABELS_PER_CHUNK
 
 
 class _BufferedArray:
@@ -128,22 +139,12 @@ class RenderWriter:
         self._root = root
         self._arrays: dict[str, _BufferedArray] = {}
 
-        def add(name: str, n: int, dtype: Any, trailing: tuple[int, ...], chunk: int) -> None:
-            arr = root.create_array(
-                name, shape=(n, *trailing), dtype=dtype, chunks=(chunk, *trailing), compressors=_COMPRESSORS, fill_value=0
-            )
-            self._arrays[name] = _BufferedArray(arr, chunk)
-
-        for name, (dtype, spec) in _FRAME_ARRAYS.items():
-            add(name, n_frames, dtype, _trailing(spec, height, width), _FRAMES_PER_CHUNK)
-        add("t_us", n_frames, np.int64, (), _VEHICLE_PER_CHUNK)
-        for name, (dtype, spec) in _LABEL_ARRAYS.items():
-            add(name, n_labels, dtype, _trailing(spec, height, width), _LABELS_PER_CHUNK)
-        add("label_t_us", n_labels, np.int64, (), _VEHICLE_PER_CHUNK)
         root.create_group("vehicle")
-        add("vehicle/t_us", n_vehicle, np.int64, (), _VEHICLE_PER_CHUNK)
-        for name, (dtype, trailing) in VEHICLE_FIELDS.items():
-            add(f"vehicle/{name}", n_vehicle, dtype, trailing, _VEHICLE_PER_CHUNK)
+        for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
+            chunk = _rows_per_chunk(name, shape)
+            arr = root.create_array(name, shape=shape, dtype=dtype, chunks=(chunk, *shape[1:]), compressors=_COMPRESSORS,
+                                    fill_value=0)
+            self._arrays[name] = _BufferedArray(arr, chunk)
 
     def __enter__(self) -> "RenderWriter":
         return self
@@ -226,12 +227,6 @@ def _check(arr: zarr.Array, path: Path, name: str, dtype: Any, shape: tuple[int,
         raise FormatError(f"{path}: {name} has shape {tuple(arr.shape)}, expected {shape}")
 
 
-def _strictly_increasing(t: np.ndarray, path: Path, name: str) -> None:
-    if t.size > 1 and not np.all(np.diff(t) > 0):
-        bad = int(np.argmin(np.diff(t) > 0))
-        raise FormatError(f"{path}: {name} is not strictly increasing (index {bad + 1}: {t[bad]} -> {t[bad + 1]})")
-
-
 def _validate(root: zarr.Group, path: Path) -> None:
     fmt = root.attrs.get("format")
     if fmt != RENDER_FORMAT:
@@ -240,25 +235,17 @@ def _validate(root: zarr.Group, path: Path) -> None:
     if intensity.ndim != 3:
         raise FormatError(f"{path}: intensity must be (T, H, W), has shape {tuple(intensity.shape)}")
     n_frames, height, width = intensity.shape
-    _check(intensity, path, "intensity", np.uint8, (n_frames, height, width))
-    t_us = _get(root, path, "t_us")
-    _check(t_us, path, "t_us", np.int64, (n_frames,))
     label_t = _get(root, path, "label_t_us")
-    n_labels = label_t.shape[0] if label_t.ndim == 1 else -1
-    _check(label_t, path, "label_t_us", np.int64, (n_labels,))
-    for name, (dtype, spec) in _LABEL_ARRAYS.items():
-        _check(_get(root, path, name), path, name, dtype, (n_labels, *_trailing(spec, height, width)))
     vt = _get(root, path, "vehicle/t_us")
+    n_labels = label_t.shape[0] if label_t.ndim == 1 else -1
     n_vehicle = vt.shape[0] if vt.ndim == 1 else -1
-    _check(vt, path, "vehicle/t_us", np.int64, (n_vehicle,))
-    for name, (dtype, trailing) in VEHICLE_FIELDS.items():
-        _check(_get(root, path, f"vehicle/{name}"), path, f"vehicle/{name}", dtype, (n_vehicle, *trailing))
-
-    t = t_us[:]
-    _strictly_increasing(t, path, "t_us")
-    _strictly_increasing(vt[:], path, "vehicle/t_us")
+    for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
+        _check(_get(root, path, name), path, name, dtype, shape)
+    t = root["t_us"][:]
+    check_strictly_increasing(t, path, "t_us")
+    check_strictly_increasing(vt[:], path, "vehicle/t_us")
     lt = label_t[:]
-    _strictly_increasing(lt, path, "label_t_us")
+    check_strictly_increasing(lt, path, "label_t_us")
     missing = ~np.isin(lt, t)
     if missing.any():
         raise FormatError(f"{path}: label_t_us {int(lt[missing][0])} is not a frame time in t_us")

@@ -15,14 +15,14 @@ find and reports each as ``path: reason``. Checks, per sequence:
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
 from eventsim.errors import FormatError
 from eventsim.formats.events_h5 import EVENTS_FORMAT
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
-from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, VEHICLE_FIELDS
+from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, render_schema
 from eventsim.tools.dataset import EVENTS_NAME, SequenceRef, find_sequences
 
 __all__ = ["Problem", "validate_dataset", "validate_render", "validate_events"]
@@ -58,22 +58,6 @@ def _blocks(arr: Any, block: int):
 # --- render.zarr
 
 
-def _render_schema() -> dict[str, tuple[Any, Callable[[int, int, int, int, int], tuple[int, ...]]]]:
-    """name -> (dtype, shape from (T, N, M, H, W)); the layout of docs/FORMAT.md."""
-    schema: dict[str, tuple[Any, Callable]] = {
-        "intensity": (np.uint8, lambda T, N, M, H, W: (T, H, W)),
-        "t_us": (np.int64, lambda T, N, M, H, W: (T,)),
-        "rgb": (np.uint8, lambda T, N, M, H, W: (N, H, W, 3)),
-        "depth": (np.float32, lambda T, N, M, H, W: (N, H, W)),
-        "semantic": (np.uint8, lambda T, N, M, H, W: (N, H, W)),
-        "label_t_us": (np.int64, lambda T, N, M, H, W: (N,)),
-        "vehicle/t_us": (np.int64, lambda T, N, M, H, W: (M,)),
-    }
-    for name, (dtype, trailing) in VEHICLE_FIELDS.items():
-        schema[f"vehicle/{name}"] = (dtype, lambda T, N, M, H, W, tr=trailing: (M, *tr))
-    return schema
-
-
 def _increasing(rep: _Report, path: Path, name: str, t: np.ndarray, strict: bool = True) -> bool:
     d = np.diff(t.astype(np.int64))
     bad = np.flatnonzero(d <= 0 if strict else d < 0)
@@ -100,7 +84,7 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
     if attrs.get("format") != RENDER_FORMAT:
         rep.add(path, f"format attribute is {attrs.get('format')!r}, expected {RENDER_FORMAT!r}")
     arrays: dict[str, Any] = {}
-    for name in _render_schema():
+    for name in render_schema(0, 0, 0, 0, 0):
         try:
             arr = root[name]
         except KeyError:
@@ -130,7 +114,8 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
     if cam and (cam.get("width"), cam.get("height")) != (dims["W"], dims["H"]):
         rep.add(path, f"camera attribute says {cam.get('width')}x{cam.get('height')} but intensity is {dims['W']}x{dims['H']}")
     good: dict[str, Any] = {}
-    for name, (dtype, shape_of) in _render_schema().items():
+    shapes = render_schema(*(dims[k] for k in "TNMHW")) if None not in dims.values() else {}
+    for name, (dtype, _) in render_schema(0, 0, 0, 0, 0).items():
         arr = arrays.get(name)
         if arr is None:
             continue
@@ -138,8 +123,8 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
         if arr.dtype != np.dtype(dtype):
             rep.add(path, f"{name} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
             ok = False
-        if None not in dims.values():
-            want = shape_of(*(dims[k] for k in "TNMHW"))
+        if shapes:
+            want = shapes[name][1]
             if tuple(arr.shape) != want:
                 rep.add(path, f"{name} has shape {tuple(arr.shape)}, expected {want}")
                 ok = False
