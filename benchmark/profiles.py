@@ -6,7 +6,8 @@ Three profiles (frozen dataclasses, validated on creation, ``to_dict`` for the r
   Adam 3e-4, base 32, samples of 10 packages, 27,000 iterations. Meant for a GPU.
 * ``quick`` (default): sized from measurements so that data generation, the training of all five
   models and the evaluation finish within 60 minutes on a 2-core CPU without GPU (README, "Benchmark").
-  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders, 64x128 crops).
+  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders, 64x128 crops); one
+  change to the loss, lambda = 0.5 in the SI term (see ``Profile.si_lambda`` and the README).
 * ``smoke``: a couple of minutes, used by the tests; tiny everything, shorter samples.
 
 The training protocol is fixed by the paper and shared by all profiles: packages of K = 5 voxel grids
@@ -73,6 +74,9 @@ class Profile:
     crop: tuple[int, int] = (224, 224)  # (h, w) random crop
     batch_size: int = 8
     lr: float = 3e-4
+    # lambda of the SI loss: 1 (the paper's) makes it blind to a constant in log depth, so nothing
+    # but long training pins the overall scale that abs rel measures; see the quick profile.
+    si_lambda: float = 1.0
     iterations: int = 27_000
     sequence_length: int = 10  # packages per sample
     step: int = 5  # packages between sample starts
@@ -84,7 +88,7 @@ class Profile:
     warmup_grids: int = 10  # the released test.py skips the first 2 packages (10 grids) of a recording
     qualitative_frames: int = 3
     # --- execution
-    threads: int = 1  # torch intra-op threads (docs/PERFORMANCE.md: 1 beats 2 for small ops on the 2-core VM)
+    threads: int = 1  # torch intra-op threads (docs/PERFORMANCE.md: 2 win on an idle 2-core VM, lose badly on a busy one)
     notes: str = ""
 
     def __post_init__(self) -> None:
@@ -93,6 +97,8 @@ class Profile:
             raise ValueError(f"crop {self.crop} must be multiples of {divisor} (2 ** num_encoders) and >= 8")
         if self.crop[0] > self.data.height or self.crop[1] > self.data.width:
             raise ValueError(f"crop {self.crop} larger than the {self.data.height}x{self.data.width} renders")
+        if not 0.0 <= self.si_lambda <= 1.0:
+            raise ValueError(f"si_lambda must be in [0, 1], got {self.si_lambda}")
         for name in ("batch_size", "iterations", "sequence_length", "step", "checkpoint_every", "val_every", "val_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"Profile.{name} must be >= 1, got {getattr(self, name)}")
@@ -115,18 +121,21 @@ PROFILES: dict[str, Profile] = {
     ),
     "quick": Profile(
         name="quick",
-        data=DataSpec(train_sequences=3, town5_sequences=4, seconds=4.0, width=160, height=80, workers=2),
+        data=DataSpec(train_sequences=6, town5_sequences=8, seconds=4.0, width=160, height=80, workers=2),
         base_channels=8,
         crop=(64, 128),
         batch_size=2,
         lr=1e-3,
-        iterations=200,
+        si_lambda=0.5,
+        iterations=300,
         step=1,
         checkpoint_every=25,
         val_every=50,
-        val_samples=4,
+        val_samples=8,
+        threads=2,
         notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders with 64x128 crops, "
-              "batch 2, lr 1e-3 for the short schedule, 200 iterations, overlapping samples (step 1 package).",
+              "batch 2, lr 1e-3 for the short schedule, 300 iterations, overlapping samples (step 1 package), "
+              "SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 leaves the absolute scale untrained at this length).",
     ),
     "smoke": Profile(
         name="smoke",

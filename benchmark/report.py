@@ -183,7 +183,8 @@ def _markdown(results: dict[str, Any]) -> str:
              f"{len(results['data']['splits']['train'])} train / {len(results['data']['splits']['val'])} val / {len(results['data']['splits']['test'])} test sequences, "
              f"{prof['data']['width']}x{prof['data']['height']} at {prof['data']['rate_hz']} Hz. "
              f"Models: base {prof['base_channels']} channels, {prof['num_encoders']} encoders; trained {prof['iterations']} iterations, "
-             f"batch {prof['batch_size']}, crops {prof['crop'][0]}x{prof['crop'][1]}, Adam {prof['lr']:g}, samples of {prof['sequence_length']} packages.\n")
+             f"batch {prof['batch_size']}, crops {prof['crop'][0]}x{prof['crop'][1]}, Adam {prof['lr']:g}, samples of {prof['sequence_length']} packages, "
+             f"SI loss lambda {prof['si_lambda']:g}{' (the paper: 1)' if prof['si_lambda'] != 1.0 else ''}.\n")
     if prof.get("notes"):
         L.append(f"Profile: {prof['notes']}\n")
     m = results["machine"]

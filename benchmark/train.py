@@ -71,9 +71,10 @@ def run_model(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.T
     return predictions
 
 
-def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: float) -> torch.Tensor:
     steps = model.num_supervised_steps
-    loss = ramnet.sequence_loss(run_model(model, batch), batch["depth"], batch["valid"], num_supervised_steps=steps)
+    loss = ramnet.sequence_loss(run_model(model, batch), batch["depth"], batch["valid"], num_supervised_steps=steps,
+                                n_lambda=si_lambda)
     return loss / steps  # RAM Net: the two losses at the frame time averaged (Sec. V-A)
 
 
@@ -124,11 +125,12 @@ def _tensorboard(run_dir: Path, name: str, purge_step: int):
 
 
 @torch.no_grad()
-def validation_loss(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], device: torch.device) -> float:
+def validation_loss(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], device: torch.device,
+                    si_lambda: float) -> float:
     model.eval()
     total = 0.0
     for i in indices:
-        total += float(_loss(model, _load_batch(ds, [(0, i)], device)))
+        total += float(_loss(model, _load_batch(ds, [(0, i)], device), si_lambda))
     model.train()
     return total / max(len(indices), 1)
 
@@ -166,7 +168,7 @@ def train_model(
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
     common = dict(sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
     train_ds = SequenceDataset(data_root, "train", step=profile.step, crop_size=profile.crop, hflip=True, **common)
-    val_ds = SequenceDataset(data_root, "val", step=profile.sequence_length, crop_size=None, hflip=False, **common)
+    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False, **common)
     if len(train_ds) == 0 or len(val_ds) == 0:
         raise ValueError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
     val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})
@@ -194,7 +196,7 @@ def train_model(
                 return {"interrupted": True, "iteration": it}
             t0 = time.perf_counter()
             batch = _load_batch(train_ds, _batch_indices(it, profile.batch_size, len(train_ds), seed), dev)
-            loss = _loss(model, batch)
+            loss = _loss(model, batch, profile.si_lambda)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -205,7 +207,7 @@ def train_model(
             if writer is not None:
                 writer.add_scalar("loss/train", loss_value, step)
             if step % profile.val_every == 0 or step == profile.iterations:
-                val = validation_loss(model, val_ds, val_indices, dev)
+                val = validation_loss(model, val_ds, val_indices, dev, profile.si_lambda)
                 record["val_loss"] = val
                 if writer is not None:
                     writer.add_scalar("loss/val", val, step)

@@ -57,6 +57,9 @@ TOWN_STYLES = {1: "downtown grid", 2: "suburb, curved streets", 3: "industrial /
 EXTENT_M = 100.0
 N_TRAFFIC = {1: 14, 2: 10, 3: 12, 5: 12}
 N_PEDS = {1: 36, 2: 18, 3: 14, 5: 26}
+# The ego car's first stop is at the first intersection past this arc length: far enough that a
+# sequence rendered after the lead-in (eventsim.render.config) opens with the car at speed.
+FIRST_STOP_AFTER_M = 80.0
 PARKED_FRACTION = {1: 0.08, 2: 0.35, 3: 0.12, 5: 0.15}
 
 
@@ -200,7 +203,7 @@ def _driver_plan(L, plan, rng_route, rng_traffic, rng_peds) -> DriverPlan:
     profile = speed_profile(ego, cruise)
     stops, dwell = [], []
     for k, s in enumerate(ego.node_s):
-        first = not stops and s > 30.0
+        first = not stops and s > FIRST_STOP_AFTER_M
         if first or (stops and rng_route.random() < 0.3):
             stops.append(s - 1.0)
             dwell.append(rng_route.uniform(1.5, 4.0))

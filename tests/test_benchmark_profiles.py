@@ -17,7 +17,8 @@ def test_paper_profile_is_the_papers():
 def test_quick_keeps_the_protocol():
     q = get_profile("quick")
     assert q.sequence_length == 10 and q.num_encoders == 3 and q.eval_frame_rates_hz == (5.0, 1.0)
-    assert q.threads == 1
+    assert q.threads == 2  # docs/PERFORMANCE.md: two threads train 1.3-1.6x faster on the idle 2-core VM
+    assert get_profile("paper").si_lambda == 1.0 and q.si_lambda == 0.5  # the quick profile's one loss deviation
 
 
 def test_town5_split_follows_the_index():
@@ -31,6 +32,7 @@ def test_town5_split_follows_the_index():
     (dict(crop=(64, 256)), "larger than"),
     (dict(sequence_length=40), "packages"),
     (dict(iterations=0), "iterations"),
+    (dict(si_lambda=1.5), "si_lambda"),
 ])
 def test_bad_profiles_are_rejected(change, match):
     with pytest.raises(ValueError, match=match):

@@ -139,6 +139,22 @@ def test_other_seed_gives_other_weights(smoke_run, tmp_path):
     assert not all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_profile_si_lambda_reaches_the_training_loss(smoke_run):
+    from benchmark.train import _load_batch, _loss, build
+    from ramnet.datasets import SequenceDataset
+
+    data, _ = smoke_run
+    model = build("i", SMOKE, seed=0)
+    ds = SequenceDataset(data, "train", step=1, crop_size=SMOKE.crop, hflip=False, sequence_length=SMOKE.sequence_length,
+                         event_input=model.event_input, seed=0)
+    batch = _load_batch(ds, [(0, 0)], torch.device("cpu"))
+    with torch.no_grad():
+        full, half, none = (float(_loss(model, batch, lam)) for lam in (1.0, 0.5, 0.0))
+    # SI = mean(R^2) - lambda mean(R)^2 is linear in lambda, and the untrained net is off by a constant
+    assert full < half < none
+    assert half == pytest.approx((full + none) / 2, rel=1e-5)
+
+
 class _FakeRay:
     """Stands in for Ray: records the resources of each remote function and runs the task in-process."""
 

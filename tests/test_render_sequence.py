@@ -63,6 +63,22 @@ def test_clocks_and_shapes(town1):
     assert np.any(g["intensity"][0] != g["intensity"][-1])
 
 
+def test_lead_in_is_the_unrecorded_start_of_the_same_drive(town1, tmp_path):
+    g = eventsim.open_render(town1 / "town01/seq_0000/render.zarr")
+    assert g.attrs["config"]["lead_in_s"] == 3.0 and g["vehicle/speed"][0] > 2.0  # already driving at t = 0
+    _render(tmp_path / "rest", "--town", "1", "--lead-in", "0", "--seconds", "0.4")
+    _render(tmp_path / "clip", "--town", "1", "--lead-in", "0.2", "--seconds", "0.2")
+    rest = eventsim.open_render(tmp_path / "rest/town01/seq_0000/render.zarr")
+    clip = eventsim.open_render(tmp_path / "clip/town01/seq_0000/render.zarr")
+    assert rest["vehicle/speed"][0] == 0.0
+    np.testing.assert_array_equal(clip["vehicle/t_us"][:], rest["vehicle/t_us"][:200])  # the clip's clock starts at 0
+    for name in ("vehicle/position", "vehicle/speed"):
+        np.testing.assert_array_equal(clip[name][:], rest[name][200:])
+    np.testing.assert_array_equal(clip["intensity"][:], rest["intensity"][100:])
+    # the z-buffer read back differs in the last bits between GL contexts with different histories
+    np.testing.assert_allclose(clip["depth"][:], rest["depth"][5:], rtol=1e-6)
+
+
 def test_manifest_lists_every_sequence_with_digest(town1):
     manifest = json.loads((town1 / "dataset.json").read_text())
     assert set(manifest["sequences"]) == {"town01/seq_0000", "town01/seq_0001"}

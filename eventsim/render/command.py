@@ -71,6 +71,7 @@ def plan_render(root: Path, town: int, indices: range, config: RenderConfig, mas
 @click.option("--sequences", type=click.IntRange(min=1), default=1, show_default=True, help="Number of sequences.")
 @click.option("--first", type=click.IntRange(min=0), default=0, show_default=True, help="Index of the first sequence (town 5: even = val, odd = test).")
 @click.option("--seconds", type=float, default=RenderConfig.seconds, show_default=True, help="Duration of each sequence in seconds.")
+@click.option("--lead-in", type=float, default=RenderConfig.lead_in_s, show_default=True, help="Seconds the car drives before the first frame (0: the sequence starts from rest).")
 @click.option("--out", "root", type=click.Path(file_okay=False, path_type=Path), default=Path("DATA"), show_default=True, help="Dataset folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Master seed; each sequence's seed derives from (seed, town, index).")
 @click.option("--resolution", default="512x256", show_default=True, callback=_parse_resolution, help="Image size WIDTHxHEIGHT.")
@@ -81,7 +82,7 @@ def plan_render(root: Path, town: int, indices: range, config: RenderConfig, mas
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
-def render(town, sequences, first, seconds, root, seed, resolution, hfov, rate, label_rate, view_distance, workers, overwrite, ray_address):
+def render(town, sequences, first, seconds, lead_in, root, seed, resolution, hfov, rate, label_rate, view_distance, workers, overwrite, ray_address):
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
     from eventsim.gl import check_gl, configure_gl
 
@@ -89,7 +90,7 @@ def render(town, sequences, first, seconds, root, seed, resolution, hfov, rate, 
     from eventsim.render.sequence import render_sequence
 
     width, height = resolution
-    config = RenderConfig(seconds=seconds, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
+    config = RenderConfig(seconds=seconds, lead_in_s=lead_in, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
                           label_rate_hz=label_rate, view_distance_m=view_distance or None)
     _check_writable(root)
     manifest = load_manifest(root)

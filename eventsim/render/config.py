@@ -18,6 +18,9 @@ class RenderConfig:
     """
 
     seconds: float = 10.0
+    # The car drives this long before the first frame, so that a sequence is a clip of a drive
+    # (the car at speed, traffic spread out) rather than a start from rest.
+    lead_in_s: float = 3.0
     width: int = 512
     height: int = 256
     hfov_deg: float = 90.0
@@ -36,6 +39,8 @@ class RenderConfig:
     def __post_init__(self) -> None:
         if not self.seconds > 0:
             raise ConfigError(f"--seconds must be > 0, got {self.seconds}")
+        if not self.lead_in_s >= 0:
+            raise ConfigError(f"--lead-in must be >= 0 s, got {self.lead_in_s}")
         if self.width < 8 or self.height < 8 or self.width % 8 or self.height % 8:
             raise ConfigError(f"--resolution must be at least 8x8 and multiples of 8 (RAM Net's encoders halve it 3 times), got {self.width}x{self.height}")
         if not 1.0 <= self.hfov_deg <= 170.0:
@@ -71,6 +76,11 @@ class RenderConfig:
     def n_vehicle(self) -> int:
         """Vehicle states: one per physics step over the duration (t = 0 included, end excluded)."""
         return int(round(self.seconds * self.physics_rate_hz))
+
+    @property
+    def n_lead_in(self) -> int:
+        """Physics steps driven before the first vehicle state."""
+        return int(round(self.lead_in_s * self.physics_rate_hz))
 
     @property
     def n_frames(self) -> int:

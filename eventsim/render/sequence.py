@@ -100,6 +100,8 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
+    for _ in range(cfg.n_lead_in):
+        driver.step()
     class_of_geom = model.geom_user[:, 0].astype(np.uint8)
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME

@@ -1,0 +1,85 @@
+"""Seconds per training iteration of each model, split into data loading and compute, per thread count.
+
+One iteration is what ``benchmark run`` does per step (benchmark/train.py): build a batch of samples
+from render.zarr + events.h5 (voxel grids, crop, flip), forward, full backpropagation through the
+sample, Adam step. The data is a real generated dataset, by default the quick profile's::
+
+    .venv/bin/python perf/bench_train.py --data benchmark-data/quick             # threads 1 and 2, every model
+    .venv/bin/python perf/bench_train.py --data DATA --models e --threads 2 --iterations 10 --json out.json
+
+Each thread count runs in a fresh process (torch fixes its thread pool on first use). The first
+iteration is untimed (allocator and kernel warm-up); the median of the others is reported.
+"""
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+MODELS = ["ramnet", "e", "i", "ei", "ei-ff"]
+
+
+def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dict[str, float]:
+    import torch
+
+    from benchmark import train as T
+    from benchmark.profiles import get_profile
+    from ramnet.datasets import SequenceDataset
+
+    profile = get_profile(profile_name)
+    model = T.build(name, profile, seed=0)
+    optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
+    ds = SequenceDataset(data, "train", step=profile.step, crop_size=profile.crop, hflip=True,
+                         sequence_length=profile.sequence_length, event_input=model.event_input, seed=0)
+    load, compute = [], []
+    for it in range(iterations + 1):
+        t0 = time.perf_counter()
+        batch = T._load_batch(ds, T._batch_indices(it, profile.batch_size, len(ds), 0), torch.device("cpu"))
+        t1 = time.perf_counter()
+        loss = T._loss(model, batch, profile.si_lambda)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        t2 = time.perf_counter()
+        if it:
+            load.append(t1 - t0)
+            compute.append(t2 - t1)
+    return {"load_s": statistics.median(load), "compute_s": statistics.median(compute),
+            "total_s": statistics.median(a + b for a, b in zip(load, compute))}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--data", type=Path, default=Path("benchmark-data/quick"), help="a generated dataset folder")
+    parser.add_argument("--profile", default="quick", help="the profile whose crop, batch and widths are used")
+    parser.add_argument("--models", nargs="+", default=MODELS, choices=MODELS)
+    parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
+    parser.add_argument("--iterations", type=int, default=5, help="timed iterations per model")
+    parser.add_argument("--json", default=None, help="also write the results to this file")
+    parser.add_argument("--child", nargs=2, metavar=("MODEL", "THREADS"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        import torch
+
+        torch.set_num_threads(int(args.child[1]))
+        print(json.dumps(time_model(args.child[0], args.data, args.profile, args.iterations)))
+        return
+    if not (args.data / "dataset.json").exists():
+        sys.exit(f"{args.data}: no dataset.json; generate one first (benchmark run --profile {args.profile}, or eventsim render + convert)")
+    rows = []
+    for threads in args.threads:
+        for name in args.models:
+            cmd = [sys.executable, __file__, "--data", str(args.data), "--profile", args.profile,
+                   "--iterations", str(args.iterations), "--child", name, str(threads)]
+            row = {"model": name, "threads": threads, **json.loads(subprocess.check_output(cmd).decode().splitlines()[-1])}
+            rows.append(row)
+            print(f"threads={threads} {name:7s} load {row['load_s']:.3f} s  compute {row['compute_s']:.3f} s  total {row['total_s']:.3f} s/it", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
