@@ -194,7 +194,7 @@ def main(verbose: bool) -> None:
 @click.option("--out", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run folder [default: runs/<profile>]. Rerunning resumes it.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the weights and of the sample order.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None, help="Torch device [default: cuda if available].")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Torch intra-op threads [default: the profile's, 1 on the quick profile].")
+@click.option("--threads", type=click.IntRange(min=1), default=None, help="Torch intra-op threads [default: the profile's, 2 on the quick profile; 1 if another job shares a 2-core machine].")
 @click.option("--ray-address", default=None, help="Train the models side by side as Ray tasks, one GPU each ('auto' or HOST:PORT).")
 def run(data, profile_name, models, run_dir, seed, device, threads, ray_address) -> None:
     """Generate or reuse the data, train every model, evaluate on the test area, write the report."""
