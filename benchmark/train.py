@@ -41,7 +41,7 @@ from ramnet.representations import DepthEncoding
 
 from benchmark.profiles import Profile
 
-__all__ = ["train_model", "model_dir", "build", "collate", "run_model", "TRAIN_FORMAT"]
+__all__ = ["train_model", "train_step", "model_dir", "build", "collate", "run_model", "TRAIN_FORMAT"]
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +76,16 @@ def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: flo
     loss = ramnet.sequence_loss(run_model(model, batch), batch["depth"], batch["valid"], num_supervised_steps=steps,
                                 n_lambda=si_lambda)
     return loss / steps  # RAM Net: the two losses at the frame time averaged (Sec. V-A)
+
+
+def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
+               si_lambda: float) -> torch.Tensor:
+    """One update: loss over the whole sample, full backpropagation, one Adam step; returns the loss."""
+    loss = _loss(model, batch, si_lambda)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return loss
 
 
 def _batch_indices(iteration: int, batch_size: int, n: int, seed: int) -> list[tuple[int, int]]:
@@ -196,10 +206,7 @@ def train_model(
                 return {"interrupted": True, "iteration": it}
             t0 = time.perf_counter()
             batch = _load_batch(train_ds, _batch_indices(it, profile.batch_size, len(train_ds), seed), dev)
-            loss = _loss(model, batch, profile.si_lambda)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
+            loss = train_step(model, optimizer, batch, profile.si_lambda)
             seconds += time.perf_counter() - t0
             step = it + 1
             loss_value = loss.item()

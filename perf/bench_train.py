@@ -39,10 +39,7 @@ def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dic
         t0 = time.perf_counter()
         batch = T._load_batch(ds, T._batch_indices(it, profile.batch_size, len(ds), 0), torch.device("cpu"))
         t1 = time.perf_counter()
-        loss = T._loss(model, batch, profile.si_lambda)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        T.train_step(model, optimizer, batch, profile.si_lambda)
         t2 = time.perf_counter()
         if it:
             load.append(t1 - t0)
