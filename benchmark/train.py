@@ -41,7 +41,7 @@ from ramnet.representations import DepthEncoding
 
 from benchmark.profiles import Profile
 
-__all__ = ["train_model", "train_step", "model_dir", "build", "collate", "run_model", "TRAIN_FORMAT"]
+__all__ = ["train_model", "train_step", "training_samples", "model_dir", "build", "collate", "run_model", "TRAIN_FORMAT"]
 
 log = logging.getLogger(__name__)
 
@@ -76,6 +76,12 @@ def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: flo
     loss = ramnet.sequence_loss(run_model(model, batch), batch["depth"], batch["valid"], num_supervised_steps=steps,
                                 n_lambda=si_lambda)
     return loss / steps  # RAM Net: the two losses at the frame time averaged (Sec. V-A)
+
+
+def training_samples(profile: Profile, data_root: Path, event_input: str, seed: int) -> SequenceDataset:
+    """The training split as the protocol samples it: overlapping samples, one random crop and flip each."""
+    return SequenceDataset(data_root, "train", step=profile.step, crop_size=profile.crop, hflip=True,
+                           sequence_length=profile.sequence_length, event_input=event_input, seed=seed)
 
 
 def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
@@ -176,9 +182,9 @@ def train_model(
     dev = torch.device(device)
     model = build(name, profile, seed).to(dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
-    common = dict(sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
-    train_ds = SequenceDataset(data_root, "train", step=profile.step, crop_size=profile.crop, hflip=True, **common)
-    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False, **common)
+    train_ds = training_samples(profile, data_root, model.event_input, seed)
+    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False,
+                             sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
     if len(train_ds) == 0 or len(val_ds) == 0:
         raise ValueError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
     val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})

@@ -27,13 +27,11 @@ def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dic
 
     from benchmark import train as T
     from benchmark.profiles import get_profile
-    from ramnet.datasets import SequenceDataset
 
     profile = get_profile(profile_name)
     model = T.build(name, profile, seed=0)
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
-    ds = SequenceDataset(data, "train", step=profile.step, crop_size=profile.crop, hflip=True,
-                         sequence_length=profile.sequence_length, event_input=model.event_input, seed=0)
+    ds = T.training_samples(profile, data, model.event_input, seed=0)
     load, compute = [], []
     for it in range(iterations + 1):
         t0 = time.perf_counter()
