@@ -16,6 +16,9 @@ from typing import Any, Optional
 import click
 
 from benchmark.profiles import MODEL_NAMES, PROFILES, get_profile
+from eventsim.errors import USER_ERRORS
+from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
+from eventsim.render.config import RenderConfig
 
 __all__ = ["main", "run_benchmark"]
 
@@ -109,13 +112,15 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     if data is None:
         data = Path("benchmark-data") / profile.name
         summary = data_mod.ensure_dataset(data, profile.data)
-    elif (data / "dataset.json").exists() and not _is_profile_dataset(data, profile):
+    elif (data / MANIFEST_NAME).exists() and not _is_profile_dataset(data, profile):
         summary = data_mod.check_dataset(data)  # the user's own dataset: used as it is
         summary["stages"] = {"render_s": 0.0, "convert_s": 0.0, "reused": True}
     else:
         summary = data_mod.ensure_dataset(data, profile.data)
     data_s = time.perf_counter() - t0
-    max_depth_m = float((summary.get("render_config") or {}).get("max_depth_m", 1000.0))
+    render_config = summary.get("render_config") or {}
+    max_depth_m = float(render_config.get("max_depth_m", RenderConfig.max_depth_m))
+    label_rate_hz = int(render_config.get("label_rate_hz", RenderConfig.label_rate_hz))
     log.info("data %s ready (%.0f s): %s", data, data_s, {k: len(v) for k, v in summary["splits"].items()})
 
     # --- training
@@ -133,7 +138,8 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
         trained[name] = model
     test_keys = summary["splits"]["test"]
     constant_m = float(torch.tensor(mean_log_depth(data, summary["splits"]["train"], max_depth_m)).exp())
-    picks = qualitative_picks(data, test_keys, int(round(25 / profile.eval_frame_rates_hz[0])), profile.warmup_grids, profile.qualitative_frames)
+    picks = qualitative_picks(data, test_keys, int(round(label_rate_hz / profile.eval_frame_rates_hz[0])), profile.warmup_grids,
+                              profile.qualitative_frames)
     evaluation = evaluate(trained, data, test_keys, frame_rates_hz=profile.eval_frame_rates_hz, warmup_grids=profile.warmup_grids,
                           constant_depth_m=constant_m, max_depth_m=max_depth_m, depth_encoding=encoding, device=device, picks=tuple(picks))
     eval_s = time.perf_counter() - t0
@@ -159,12 +165,9 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
 
 def _is_profile_dataset(data: Path, profile) -> bool:
     """Whether ``data`` was generated for this profile (then missing pieces are generated too)."""
-    import json
-
     from benchmark.data import expected_render_config
 
-    manifest = json.loads((data / "dataset.json").read_text())
-    return manifest.get("configs", {}).get("render") == expected_render_config(profile.data)
+    return load_manifest(data).get("configs", {}).get("render") == expected_render_config(profile.data)
 
 
 def _parse_models(_ctx, _param, value: tuple[str, ...]) -> list[str]:
@@ -204,7 +207,7 @@ def run(data, profile_name, models, run_dir, seed, device, threads, ray_address)
     try:
         results = run_benchmark(profile_name=profile_name, data=data, run_dir=run_dir, models=models, seed=seed,
                                 device=device, threads=threads, ray_address=ray_address)
-    except DatasetError as exc:
+    except (DatasetError, *USER_ERRORS) as exc:  # the stages' own errors name the file and the fix
         raise BenchmarkError(str(exc)) from None
     click.echo(f"results: {run_dir / 'results.md'} ({results['wall_seconds'] / 60:.1f} min)")
 

@@ -1,22 +1,25 @@
 """Generate or reuse a profile's dataset through the eventsim stages (render, then convert).
 
-The stages run as their own commands (``eventsim render``, ``eventsim convert``), in this process, so
-they keep their rules: a finished sequence is skipped, a sequence rendered with other settings is an
-error, events are regenerated only where a render changed. A reused folder is then checked against
-its manifest: the render config must be the profile's, and every sequence the profile needs must be
-there, in the right split, with its events.
+The stages run as library calls (:func:`eventsim.render.render_dataset`,
+:func:`eventsim.convert.convert_dataset`), in this process, so they keep their rules: a finished
+sequence is skipped, a sequence rendered with other settings is an error, events are regenerated
+only where a render changed. A reused folder is then checked against its manifest: the render
+config must be the profile's, and every sequence the profile needs must be there, in the right
+split, with its events.
 """
 
-import logging
 import time
 from pathlib import Path
 from typing import Any, Optional
 
 from benchmark.profiles import DataSpec
+from eventsim.convert import ConvertConfig, convert_dataset
+from eventsim.formats.events_h5 import EVENTS_NAME
+from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
+from eventsim.formats.render_zarr import RENDER_NAME
+from eventsim.render import render_dataset
 
 __all__ = ["ensure_dataset", "check_dataset", "expected_render_config", "manifest_sha256", "DatasetError"]
-
-log = logging.getLogger(__name__)
 
 
 class DatasetError(ValueError):
@@ -25,17 +28,12 @@ class DatasetError(ValueError):
 
 def manifest_sha256(root: Path) -> str:
     """sha256 of ``dataset.json``: it holds every file's sha256, so it identifies the data."""
-    from eventsim.formats.manifest import MANIFEST_NAME, file_digest
-
     return file_digest(Path(root) / MANIFEST_NAME)["sha256"]
 
 
 def expected_render_config(spec: DataSpec) -> dict[str, Any]:
-    """The resolved render config ``eventsim render`` records for ``spec`` (dataset.json ``configs.render``)."""
-    from eventsim.render.config import RenderConfig
-
-    return RenderConfig(seconds=spec.seconds, width=spec.width, height=spec.height, rate_hz=spec.rate_hz,
-                        label_rate_hz=spec.label_rate_hz).to_dict()
+    """The resolved render config the render stage records for ``spec`` (dataset.json ``configs.render``)."""
+    return spec.render_config().to_dict()
 
 
 def check_dataset(root: Path, spec: Optional[DataSpec] = None) -> dict[str, Any]:
@@ -47,8 +45,6 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None) -> dict[str, Any]
     Raises:
         DatasetError: no manifest, a missing split or events file, or another config than the spec's.
     """
-    from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
-
     root = Path(root)
     if not (root / MANIFEST_NAME).exists():
         raise DatasetError(f"{root}: no {MANIFEST_NAME}; generate it with `benchmark run` (no --data) or `eventsim render` + `eventsim convert`")
@@ -67,8 +63,8 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None) -> dict[str, Any]
     splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
     for key, seq in sorted(sequences.items()):
         files = seq.get("files", {})
-        if "render.zarr" not in files or "events.h5" not in files:
-            raise DatasetError(f"{root / key}: render.zarr or events.h5 not recorded; run `eventsim convert {root}`")
+        if RENDER_NAME not in files or EVENTS_NAME not in files:
+            raise DatasetError(f"{root / key}: {RENDER_NAME} or {EVENTS_NAME} not recorded; run `eventsim convert {root}`")
         if seq.get("split") in splits:
             splits[seq["split"]].append(key)
     for split, keys in splits.items():
@@ -78,33 +74,28 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None) -> dict[str, Any]
             "render_config": manifest.get("configs", {}).get("render"), "convert_config": manifest.get("configs", {}).get("convert")}
 
 
-def _run_eventsim(args: list[str]) -> None:
-    from eventsim.cli import main
-
-    log.info("eventsim %s", " ".join(args))
-    try:
-        main.main(args=args, prog_name="eventsim", standalone_mode=False)
-    except SystemExit as exc:  # eventsim printed its one-line error already
-        if exc.code not in (0, None):
-            raise DatasetError(f"`eventsim {' '.join(args)}` failed (exit status {exc.code}); see the message above") from None
-
-
 def ensure_dataset(root: Path, spec: DataSpec) -> dict[str, Any]:
     """Render and convert whatever of ``spec`` is missing under ``root``, then check it.
 
     Returns :func:`check_dataset`'s summary plus ``stages``: seconds spent in render and convert
-    (near zero when everything was reused) and whether anything was generated.
+    (near zero when everything was reused) and ``reused``: whether nothing had to be generated.
+
+    Raises:
+        eventsim.errors.EventsimError: a stage refused (e.g. the folder holds sequences rendered with
+            other settings, or no off-screen GL); the message names the folder and the fix.
+        DatasetError: the folder still does not serve ``spec`` (see :func:`check_dataset`).
     """
     root = Path(root)
     stages: dict[str, Any] = {}
     start = time.perf_counter()
-    towns = [(t, spec.train_sequences) for t in spec.train_towns] + [(5, spec.town5_sequences)]
-    for town, n in towns:
-        _run_eventsim(["render", "--town", str(town), "--sequences", str(n), "--out", str(root), *spec.render_args()])
+    config = spec.render_config()
+    rendered = [render_dataset(config, root, town=town, sequences=n, master_seed=spec.seed, workers=spec.workers).rendered
+                for town, n in spec.towns()]
     stages["render_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    _run_eventsim(["convert", str(root), "--seed", str(spec.seed), "--workers", str(spec.workers)])
+    converted = convert_dataset(root, ConvertConfig(), master_seed=spec.seed, workers=spec.workers).converted
     stages["convert_s"] = time.perf_counter() - start
+    stages["reused"] = not (any(rendered) or converted)
     summary = check_dataset(root, spec)
     summary["stages"] = stages
     return summary

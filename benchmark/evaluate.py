@@ -13,6 +13,10 @@ per recording (released ``test.py``). The frame arrives at the time of the K-th 
 * I and E+I no recurrency: once per frame (index 0 only); E+I no recurrency reads one voxel grid of the
   last 200 ms of events (its training input) at every test frame rate, also at 1 Hz.
 
+A model is fed by its registry name (:func:`ramnet.registry.model_name`), one function per item above
+in the table ``_UPDATES``; each returns the model's updates on the new grid (and frame), which the
+loop times and scores.
+
 Metrics (:mod:`benchmark.metrics`) compare the prediction with the label at the grid's time, in metres.
 The first ``warmup_grids`` grids of a recording (10 = the two packages ``test.py`` skips) and every grid
 before the first frame are run but not scored. A constant prediction (the training set's mean log
@@ -23,16 +27,20 @@ including the decode after it, measured in this loop (batch 1, full frame).
 import logging
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 import torch
+from torch import Tensor
 from tqdm import tqdm
 
-from ramnet.baselines import FeedForwardUNet
+from eventsim.formats.render_zarr import RENDER_NAME, open_render
+from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
 from ramnet.datasets import StreamDataset
-from ramnet.ramnet import RAMNet
+from ramnet.ramnet import RAMNet, RAMNetState
+from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
 from benchmark.metrics import MetricAccumulator, frame_metrics, valid_mask
@@ -47,11 +55,9 @@ TRAIN_FRAME_RATE_HZ = 5.0
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
     """Mean of ln(depth) over the valid pixels of every ``label_stride``-th label of ``keys``."""
-    import eventsim
-
     total, count = 0.0, 0
     for key in keys:
-        depth = eventsim.open_render(Path(root) / key / "render.zarr")["depth"]
+        depth = open_render(Path(root) / key / RENDER_NAME)["depth"]
         for i in range(0, depth.shape[0], label_stride):
             d = np.asarray(depth[i], np.float64)
             m = valid_mask(d, max_depth_m)
@@ -62,12 +68,15 @@ def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_str
     return total / count
 
 
-def qualitative_picks(root: Path, keys: list[str], k: int, warmup_grids: int, n: int) -> list[tuple[str, int]]:
-    """``n`` (key, grid j) frame times spread over the test sequences, for the qualitative figure."""
+def qualitative_picks(root: Path, keys: list[str], frame_rate_hz: float, warmup_grids: int, n: int) -> list[tuple[str, int]]:
+    """``n`` (key, grid j) frame times spread over the test sequences, for the qualitative figure.
+
+    K (grids per frame) comes from each sequence's label rate and ``frame_rate_hz``.
+    """
     candidates = []
     for key in keys:
-        n_grids = len(StreamDataset(root, key, frame_rate_hz=25.0 / k))
-        frames = [j for j in range(k, n_grids + 1, k) if j > warmup_grids]
+        ds = StreamDataset(root, key, frame_rate_hz=frame_rate_hz)
+        frames = [j for j in range(ds.k, len(ds) + 1, ds.k) if j > warmup_grids]
         candidates.append(frames)
     picks: list[tuple[str, int]] = []
     for round_ in range(n):
@@ -77,59 +86,100 @@ def qualitative_picks(root: Path, keys: list[str], k: int, warmup_grids: int, n:
     return picks
 
 
+class _Arrival(NamedTuple):
+    """What reaches the models with grid j: the grid (1, B, H, W); the frame (1, 1, H, W) when one
+    arrives with it; with a frame, the last 200 ms as one grid if a model reads it (``window``)."""
+
+    events: Tensor
+    image: Optional[Tensor]
+    window: Optional[Tensor]
+    index: int  # j mod K: the grids seen since the last frame
+    k: int  # grids per frame
+
+
+#: one timed update: ("voxel" or "image", frame index, state -> (prediction, new state)).
+_Update = tuple[str, int, Callable[[Any], tuple[Tensor, Any]]]
+
+
+def _ramnet_updates(m: RAMNet, x: _Arrival) -> list[_Update]:
+    """After every grid (the grid at a frame time is index K), then after the frame (index 0)."""
+
+    def on_grid(state: Optional[RAMNetState]) -> tuple[Tensor, RAMNetState]:
+        state = m.update_events(x.events, state)
+        return m.decode(state), state
+
+    def on_frame(state: RAMNetState) -> tuple[Tensor, RAMNetState]:
+        state = m.update_image(x.image, state)
+        return m.decode(state), state
+
+    if x.image is None:
+        return [("voxel", x.index, on_grid)]
+    return [("voxel", x.k, on_grid), ("image", 0, on_frame)]
+
+
+def _e_updates(m: RecurrentUNet, x: _Arrival) -> list[_Update]:
+    """After every grid; the grid at a frame time is index 0 ("the most recent voxel grid")."""
+    return [("voxel", x.index, lambda state: m.step(x.events, state))]
+
+
+def _ei_updates(m: RecurrentUNet, x: _Arrival) -> list[_Update]:
+    """After every grid stacked with the last frame seen (zeros before the first); a new frame is
+    stacked with its own grid (index 0) and makes the update an image update."""
+
+    def on_grid(state: Optional[RecurrentUNetState]) -> tuple[Tensor, RecurrentUNetState]:
+        lstm, last = state if state is not None else RecurrentUNetState()
+        if x.image is not None:
+            last = x.image
+        elif last is None:
+            last = torch.zeros_like(x.events[:, :1])
+        prediction, lstm = m.step(torch.cat([x.events, last], dim=1), lstm)
+        return prediction, RecurrentUNetState(lstm, last)
+
+    return [("image" if x.image is not None else "voxel", x.index, on_grid)]
+
+
+def _i_updates(m: RecurrentUNet, x: _Arrival) -> list[_Update]:
+    """Once per frame (index 0)."""
+    return [] if x.image is None else [("image", 0, lambda state: m.step(x.image, state))]
+
+
+def _ei_ff_updates(m: FeedForwardUNet, x: _Arrival) -> list[_Update]:
+    """Once per frame (index 0), on the last 200 ms as one grid stacked with the frame; no state."""
+    return [] if x.image is None else [("image", 0, lambda state: (m.predict(torch.cat([x.window, x.image], dim=1)), None))]
+
+
+#: registry name -> the updates a model makes on an arrival (the list in the module docstring).
+_UPDATES: dict[str, Callable[[Any, _Arrival], list[_Update]]] = {
+    "ramnet": _ramnet_updates,
+    "e": _e_updates,
+    "i": _i_updates,
+    "ei": _ei_updates,
+    "ei-ff": _ei_ff_updates,
+}
+
+
 class _Runner:
-    """One model in the stream: its state and what it predicts at each input."""
+    """One model in the stream: its state, what it predicts at each arrival, and the time each update takes."""
 
     def __init__(self, name: str, model: torch.nn.Module) -> None:
-        self.name, self.model = name, model
-        self.kind = "ramnet" if isinstance(model, RAMNet) else ("ff" if isinstance(model, FeedForwardUNet) else model.mode)
+        registered = model_name(model)
+        if registered not in _UPDATES:
+            raise ValueError(f"model {name!r} ({registered!r}): no streaming protocol; add one to benchmark.evaluate._UPDATES")
+        self.name, self.model, self.updates = name, model, _UPDATES[registered]
         self.times: dict[str, list[float]] = defaultdict(list)
         self.reset()
 
     def reset(self) -> None:
         self.state: Any = None
-        self.last_image: Optional[torch.Tensor] = None
 
-    def _timed(self, what: str, fn):
-        t0 = time.perf_counter()
-        out = fn()
-        self.times[what].append(time.perf_counter() - t0)
-        return out
-
-    def step(self, events: torch.Tensor, image: Optional[torch.Tensor], window: Optional[torch.Tensor], k: int, j: int) -> list[tuple[int, torch.Tensor]]:
-        """Feed grid j (and the frame if ``image`` is given); (frame index, prediction) pairs."""
-        idx = j % k
-        m, out = self.model, []
-        if self.kind == "ramnet":
-            def ev():
-                self.state = m.update_events(events, self.state)
-                return m.decode(self.state)
-            out.append((k if image is not None else idx, self._timed("voxel", ev)))
-            if image is not None:
-                def im():
-                    self.state = m.update_image(image, self.state)
-                    return m.decode(self.state)
-                out.append((0, self._timed("image", im)))
-        elif self.kind == "e":
-            def ev():
-                pred, self.state = m.step(events, self.state)
-                return pred
-            out.append((idx, self._timed("voxel", ev)))
-        elif self.kind == "ei":
-            if image is not None:
-                self.last_image = image
-            last = self.last_image if self.last_image is not None else torch.zeros_like(events[:, :1])
-            def ei():
-                pred, self.state = m.step(torch.cat([events, last], dim=1), self.state)
-                return pred
-            out.append((idx, self._timed("image" if image is not None else "voxel", ei)))
-        elif image is not None and self.kind == "i":
-            def im():
-                pred, self.state = m.step(image, self.state)
-                return pred
-            out.append((0, self._timed("image", im)))
-        elif image is not None and self.kind == "ff":
-            out.append((0, self._timed("image", lambda: m.predict(torch.cat([window, image], dim=1)))))
+    def step(self, arrival: _Arrival) -> list[tuple[int, Tensor]]:
+        """Feed one arrival; (frame index, prediction) pairs. Each update is timed with its decode."""
+        out = []
+        for what, index, update in self.updates(self.model, arrival):
+            t0 = time.perf_counter()
+            prediction, self.state = update(self.state)
+            self.times[what].append(time.perf_counter() - t0)
+            out.append((index, prediction))
         return out
 
 
@@ -157,7 +207,7 @@ def evaluate(
     """
     dev = torch.device(device)
     runners = [_Runner(name, m.to(dev).eval()) for name, m in models.items()]
-    need_window = any(r.kind == "ff" for r in runners)
+    need_window = any(m.event_input == "window" for m in models.values())
     acc, const_acc = MetricAccumulator(), MetricAccumulator()
     qualitative: dict[tuple[str, int], dict[str, Any]] = {p: {"key": p[0], "grid": p[1], "predictions": {}} for p in picks}
     n_grids = {key: len(StreamDataset(root, key)) for key in test_keys}
@@ -183,8 +233,9 @@ def evaluate(
                 scored = j > warmup_grids and j >= k
                 gt_m = ds.sequence.depth(np.array([j]))[0, 0] if scored else None
                 pick = qualitative.get((key, j)) if r_i == 0 and has_image else None
+                arrival = _Arrival(events, image, window, j % k, k)
                 for runner in runners:
-                    for index, pred in runner.step(events, image, window, k, j):
+                    for index, pred in runner.step(arrival):
                         if not scored:
                             continue
                         pred_m = depth_encoding.decode(pred[0, 0].float().cpu()).numpy()

@@ -18,10 +18,15 @@ the frame and after each package's 5th grid, the baselines after the frame only.
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from eventsim.formats.manifest import sequence_key
+from eventsim.render.config import RenderConfig
+from ramnet.registry import list_models
+from scenes import town_split
+
 __all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES"]
 
-#: every model of the paper's comparison, in the order of its figures.
-MODEL_NAMES = ("ramnet", "e", "i", "ei", "ei-ff")
+#: every model of the paper's comparison, in the order of its figures (the registry's order).
+MODEL_NAMES: tuple[str, ...] = tuple(list_models())
 
 
 @dataclass(frozen=True)
@@ -34,7 +39,7 @@ class DataSpec:
 
     train_towns: tuple[int, ...] = (1, 2, 3)
     train_sequences: int = 2  # per training town
-    town5_sequences: int = 4  # indices 0 .. n-1: even = val, odd = test
+    town5_sequences: int = 4  # indices 0 .. n-1, val and test alternating (scenes.town_split)
     seconds: float = 4.0
     width: int = 160
     height: int = 80
@@ -49,16 +54,18 @@ class DataSpec:
         if self.train_sequences < 1 or self.town5_sequences < 2:
             raise ValueError(f"need >= 1 training sequence per town and >= 2 town-5 sequences (one val, one test), got {self.train_sequences}, {self.town5_sequences}")
 
-    def render_args(self) -> list[str]:
-        """The options of ``eventsim render`` shared by every town."""
-        return ["--seconds", str(self.seconds), "--resolution", f"{self.width}x{self.height}", "--rate", str(self.rate_hz),
-                "--label-rate", str(self.label_rate_hz), "--seed", str(self.seed), "--workers", str(self.workers)]
+    def render_config(self) -> RenderConfig:
+        """The render settings of every town (the rest are RenderConfig's defaults)."""
+        return RenderConfig(seconds=self.seconds, width=self.width, height=self.height, rate_hz=self.rate_hz,
+                            label_rate_hz=self.label_rate_hz)
+
+    def towns(self) -> tuple[tuple[int, int], ...]:
+        """(town, number of sequences) for every town the spec renders, training towns first."""
+        return tuple((t, self.train_sequences) for t in self.train_towns) + ((5, self.town5_sequences),)
 
     def expected_sequences(self) -> dict[str, str]:
         """``townNN/seq_NNNN`` -> split, for every sequence of the spec."""
-        out = {f"town{t:02d}/seq_{i:04d}": "train" for t in self.train_towns for i in range(self.train_sequences)}
-        out.update({f"town05/seq_{i:04d}": ("val" if i % 2 == 0 else "test") for i in range(self.town5_sequences)})
-        return out
+        return {sequence_key(t, i): town_split(t, i) for t, n in self.towns() for i in range(n)}
 
 
 @dataclass(frozen=True)

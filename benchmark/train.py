@@ -27,6 +27,8 @@ import json
 import logging
 import os
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
@@ -35,13 +37,15 @@ import torch
 from tqdm import tqdm
 
 import ramnet
-from ramnet.baselines import RecurrentUNet, RecurrentUNetState
+from ramnet.baselines import RecurrentUNetState
 from ramnet.datasets import SequenceDataset
+from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
 from benchmark.profiles import Profile
 
-__all__ = ["train_model", "train_step", "training_samples", "model_dir", "build", "collate", "run_model", "TRAIN_FORMAT"]
+__all__ = ["train_model", "train_step", "training_samples", "training_batch", "model_dir", "build", "collate", "run_model",
+           "TRAIN_FORMAT"]
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +66,17 @@ def collate(items: list[dict[str, Any]]) -> dict[str, torch.Tensor]:
     return {k: torch.stack([it[k] for it in items]) for k in keys}
 
 
+#: registry name -> the state a sample starts from, where it is not zeros (None): E+I's input holds the
+#: last frame seen, for the sample's first grids the frame before the sample (released ``dataset.py:342-372``).
+_START_STATE: dict[str, Callable[[dict[str, torch.Tensor]], Any]] = {
+    "ei": lambda batch: RecurrentUNetState(None, batch["prev_image"]),
+}
+
+
 def run_model(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.Tensor:
     """Predictions (N, L, S, 1, H, W) of any of the five models on a training batch."""
-    state = None
-    if isinstance(model, RecurrentUNet) and model.mode == "ei":
-        state = RecurrentUNetState(None, batch["prev_image"])
-    predictions, _ = model(batch["events"], batch["image"], state)
+    start = _START_STATE.get(model_name(model))
+    predictions, _ = model(batch["events"], batch["image"], start(batch) if start else None)
     return predictions
 
 
@@ -113,6 +122,15 @@ def _load_batch(ds: SequenceDataset, picks: list[tuple[int, int]], device: torch
     return {k: v.to(device) for k, v in collate(items).items()}
 
 
+def training_batch(ds: SequenceDataset, iteration: int, batch_size: int, seed: int, device: torch.device) -> dict[str, torch.Tensor]:
+    """The batch of 0-based ``iteration`` of :func:`train_model`, on ``device``.
+
+    It depends only on ``seed``, the iteration and the dataset (module docstring, Determinism), so a
+    resumed run and ``perf/bench_train.py`` get the batches an uninterrupted run gets.
+    """
+    return _load_batch(ds, _batch_indices(iteration, batch_size, len(ds), seed), device)
+
+
 def _fingerprint(profile: Profile) -> str:
     """The training settings a checkpoint must share to be resumed (all but the iteration count and notes)."""
     settings = {k: v for k, v in profile.to_dict().items() if k not in ("iterations", "notes")}
@@ -143,12 +161,162 @@ def _tensorboard(run_dir: Path, name: str, purge_step: int):
 @torch.no_grad()
 def validation_loss(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], device: torch.device,
                     si_lambda: float) -> float:
+    """Mean loss over the validation samples ``indices`` (full frames, no flip), in eval mode."""
     model.eval()
     total = 0.0
     for i in indices:
         total += float(_loss(model, _load_batch(ds, [(0, i)], device), si_lambda))
     model.train()
     return total / max(len(indices), 1)
+
+
+@dataclass
+class _Job:
+    """One model's training: the net, its optimizer, its data and where its files go."""
+
+    name: str
+    profile: Profile
+    seed: int
+    out: Path
+    device: torch.device
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    train_ds: SequenceDataset
+    val_ds: SequenceDataset
+    val_indices: list[int]
+
+
+@dataclass
+class _Standing:
+    """Where training stands, what ``last.pt`` carries besides weights, Adam state and RNG: iterations
+    done, the selection so far, the seconds spent."""
+
+    iteration: int = 0
+    best_val: float = float("inf")
+    best_iteration: int = 0
+    seconds: float = 0.0
+
+
+def _finished(done_path: Path, profile: Profile, seed: int) -> Optional[dict[str, Any]]:
+    """The ``done.json`` summary of a run with these settings, or None if the model still needs training."""
+    if not done_path.exists():
+        return None
+    summary = json.loads(done_path.read_text())
+    same = (summary.get("iterations") == profile.iterations and summary.get("seed") == seed
+            and summary.get("fingerprint", _fingerprint(profile)) == _fingerprint(profile))
+    return summary if same else None
+
+
+def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int, device: torch.device) -> _Job:
+    """The seeded net on ``device``, Adam, the training samples and the validation samples scored at each validation."""
+    model = build(name, profile, seed).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
+    train_ds = training_samples(profile, data_root, model.event_input, seed)
+    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False,
+                             sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
+    if len(train_ds) == 0 or len(val_ds) == 0:
+        raise ValueError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
+    val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})
+    return _Job(name, profile, seed, out, device, model, optimizer, train_ds, val_ds, val_indices)
+
+
+def _resume(job: _Job) -> _Standing:
+    """Load ``last.pt`` into the job's net, optimizer and torch RNG if there is one; where training stands."""
+    last_path = job.out / "last.pt"
+    if not last_path.exists():
+        return _Standing()
+    saved = torch.load(last_path, map_location=job.device, weights_only=True)
+    fingerprint = _fingerprint(job.profile)
+    if (saved.get("format") != TRAIN_FORMAT or saved.get("seed") != job.seed or saved.get("profile") != job.profile.name
+            or saved.get("fingerprint", fingerprint) != fingerprint):
+        raise ValueError(f"{last_path}: from a run with other settings (profile {saved.get('profile')}, seed {saved.get('seed')}); use another --out")
+    job.model.load_state_dict(saved["model"])
+    job.optimizer.load_state_dict(saved["optimizer"])
+    torch.set_rng_state(saved["torch_rng"].cpu())
+    standing = _Standing(int(saved["iteration"]), float(saved["best_val"]), int(saved["best_iteration"]), float(saved["seconds"]))
+    log.info("%s: resumed from %s at iteration %d", job.name, last_path, standing.iteration)
+    return standing
+
+
+def _save_last(job: _Job, standing: _Standing) -> None:
+    """``last.pt``: everything a rerun needs to continue as if never stopped (settings checked by :func:`_resume`)."""
+    _atomic_save({"format": TRAIN_FORMAT, "profile": job.profile.name, "fingerprint": _fingerprint(job.profile), "seed": job.seed,
+                  "iteration": standing.iteration, "model": job.model.state_dict(), "optimizer": job.optimizer.state_dict(),
+                  "torch_rng": torch.get_rng_state(), "best_val": standing.best_val, "best_iteration": standing.best_iteration,
+                  "seconds": standing.seconds}, job.out / "last.pt")
+
+
+def _validate(job: _Job, standing: _Standing) -> float:
+    """Validation loss now; a new lowest one becomes the selection and is written to ``best.pt``."""
+    step = standing.iteration
+    val = validation_loss(job.model, job.val_ds, job.val_indices, job.device, job.profile.si_lambda)
+    if val < standing.best_val:
+        standing.best_val, standing.best_iteration = val, step
+        _save_ramnet(job.model, job.out / "best.pt", {"iteration": step, "val_loss": val, "seed": job.seed})
+    return val
+
+
+def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional[int], show: bool) -> bool:
+    """Train from ``standing.iteration`` to the profile's count; False if stopped by ``stop_after`` first.
+
+    Per iteration: one :func:`train_step` on :func:`training_batch`, a line in ``history.jsonl``, and
+    every ``val_every`` / ``checkpoint_every`` iterations (and at the end) validation and ``last.pt``.
+    """
+    profile = job.profile
+    writer = _tensorboard(run_dir, job.name, purge_step=standing.iteration + 1)
+    history = open(job.out / "history.jsonl", "a")
+    job.model.train()
+    bar = tqdm(total=profile.iterations, initial=standing.iteration, desc=f"train {job.name}", unit="it", dynamic_ncols=True,
+               disable=not show)
+    try:
+        for it in range(standing.iteration, profile.iterations):
+            if stop_after is not None and it >= stop_after:
+                return False
+            t0 = time.perf_counter()
+            batch = training_batch(job.train_ds, it, profile.batch_size, job.seed, job.device)
+            loss = train_step(job.model, job.optimizer, batch, profile.si_lambda)
+            standing.seconds += time.perf_counter() - t0
+            standing.iteration = step = it + 1
+            loss_value = loss.item()
+            record: dict[str, Any] = {"iteration": step, "loss": loss_value}
+            if writer is not None:
+                writer.add_scalar("loss/train", loss_value, step)
+            if step % profile.val_every == 0 or step == profile.iterations:
+                record["val_loss"] = _validate(job, standing)
+                if writer is not None:
+                    writer.add_scalar("loss/val", record["val_loss"], step)
+            history.write(json.dumps(record) + "\n")
+            history.flush()
+            bar.set_postfix(loss=f"{loss_value:.4f}", best_val=f"{standing.best_val:.4f}")
+            bar.update(1)
+            if step % profile.checkpoint_every == 0 or step == profile.iterations:
+                _save_last(job, standing)
+    finally:
+        bar.close()
+        history.close()
+        if writer is not None:
+            writer.close()
+    return True
+
+
+def _summary(job: _Job, standing: _Standing) -> dict[str, Any]:
+    """``done.json``: what was trained, the selection, the cost."""
+    iterations = job.profile.iterations
+    return {
+        "model": job.name,
+        "iterations": iterations,
+        "seed": job.seed,
+        "best_iteration": standing.best_iteration,
+        "best_val_loss": standing.best_val,
+        "train_seconds": standing.seconds,
+        "seconds_per_iteration": standing.seconds / max(iterations, 1),
+        "parameters": sum(p.numel() for p in job.model.parameters()),
+        "train_samples": len(job.train_ds),
+        "val_samples": len(job.val_indices),
+        "device": str(job.device),
+        "threads": torch.get_num_threads(),
+        "fingerprint": _fingerprint(job.profile),
+    }
 
 
 def train_model(
@@ -174,88 +342,16 @@ def train_model(
     out = model_dir(run_dir, name)
     out.mkdir(parents=True, exist_ok=True)
     done_path = out / "done.json"
-    if done_path.exists():
-        summary = json.loads(done_path.read_text())
-        if summary.get("iterations") == profile.iterations and summary.get("seed") == seed and summary.get("fingerprint", _fingerprint(profile)) == _fingerprint(profile):
-            log.info("%s: already trained (%s), skipped", name, done_path)
-            return summary
-    dev = torch.device(device)
-    model = build(name, profile, seed).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
-    train_ds = training_samples(profile, data_root, model.event_input, seed)
-    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False,
-                             sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
-    if len(train_ds) == 0 or len(val_ds) == 0:
-        raise ValueError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
-    val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})
-
-    start, best_val, best_iteration, seconds = 0, float("inf"), 0, 0.0
-    last_path = out / "last.pt"
-    if last_path.exists():
-        state = torch.load(last_path, map_location=dev, weights_only=True)
-        if (state.get("format") != TRAIN_FORMAT or state.get("seed") != seed or state.get("profile") != profile.name
-                or state.get("fingerprint", _fingerprint(profile)) != _fingerprint(profile)):
-            raise ValueError(f"{last_path}: from a run with other settings (profile {state.get('profile')}, seed {state.get('seed')}); use another --out")
-        model.load_state_dict(state["model"])
-        optimizer.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"].cpu())
-        start, best_val, best_iteration, seconds = int(state["iteration"]), float(state["best_val"]), int(state["best_iteration"]), float(state["seconds"])
-        log.info("%s: resumed from %s at iteration %d", name, last_path, start)
-
-    writer = _tensorboard(run_dir, name, purge_step=start + 1)
-    history = open(out / "history.jsonl", "a")
-    model.train()
-    bar = tqdm(total=profile.iterations, initial=start, desc=f"train {name}", unit="it", dynamic_ncols=True, disable=not progress)
-    try:
-        for it in range(start, profile.iterations):
-            if stop_after is not None and it >= stop_after:
-                return {"interrupted": True, "iteration": it}
-            t0 = time.perf_counter()
-            batch = _load_batch(train_ds, _batch_indices(it, profile.batch_size, len(train_ds), seed), dev)
-            loss = train_step(model, optimizer, batch, profile.si_lambda)
-            seconds += time.perf_counter() - t0
-            step = it + 1
-            loss_value = loss.item()
-            record: dict[str, Any] = {"iteration": step, "loss": loss_value}
-            if writer is not None:
-                writer.add_scalar("loss/train", loss_value, step)
-            if step % profile.val_every == 0 or step == profile.iterations:
-                val = validation_loss(model, val_ds, val_indices, dev, profile.si_lambda)
-                record["val_loss"] = val
-                if writer is not None:
-                    writer.add_scalar("loss/val", val, step)
-                if val < best_val:
-                    best_val, best_iteration = val, step
-                    _save_ramnet(model, out / "best.pt", {"iteration": step, "val_loss": val, "seed": seed})
-            history.write(json.dumps(record) + "\n")
-            history.flush()
-            bar.set_postfix(loss=f"{loss_value:.4f}", best_val=f"{best_val:.4f}")
-            bar.update(1)
-            if step % profile.checkpoint_every == 0 or step == profile.iterations:
-                _atomic_save({"format": TRAIN_FORMAT, "profile": profile.name, "fingerprint": _fingerprint(profile), "seed": seed, "iteration": step,
-                              "model": model.state_dict(), "optimizer": optimizer.state_dict(), "torch_rng": torch.get_rng_state(),
-                              "best_val": best_val, "best_iteration": best_iteration, "seconds": seconds}, last_path)
-    finally:
-        bar.close()
-        history.close()
-        if writer is not None:
-            writer.close()
-    _save_ramnet(model, out / "final.pt", {"iteration": profile.iterations, "seed": seed})
-    summary = {
-        "model": name,
-        "iterations": profile.iterations,
-        "seed": seed,
-        "best_iteration": best_iteration,
-        "best_val_loss": best_val,
-        "train_seconds": seconds,
-        "seconds_per_iteration": seconds / max(profile.iterations, 1),
-        "parameters": sum(p.numel() for p in model.parameters()),
-        "train_samples": len(train_ds),
-        "val_samples": len(val_indices),
-        "device": str(dev),
-        "threads": torch.get_num_threads(),
-        "fingerprint": _fingerprint(profile),
-    }
+    summary = _finished(done_path, profile, seed)
+    if summary is not None:
+        log.info("%s: already trained (%s), skipped", name, done_path)
+        return summary
+    job = _prepare(name, profile, data_root, out, seed, torch.device(device))
+    standing = _resume(job)
+    if not _iterate(job, standing, run_dir, stop_after, show=progress):
+        return {"interrupted": True, "iteration": standing.iteration}
+    _save_ramnet(job.model, out / "final.pt", {"iteration": profile.iterations, "seed": seed})
+    summary = _summary(job, standing)
     done_path.write_text(json.dumps(summary, indent=1) + "\n")
     return summary
 

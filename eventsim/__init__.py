@@ -3,12 +3,7 @@
 Public API (stable): ``read_events``, ``open_render``. The command line is ``eventsim`` (see cli.py).
 """
 
-from importlib.metadata import PackageNotFoundError, version as _version
-
-try:
-    __version__ = _version("eventsim")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+from eventsim.version import __version__
 
 __all__ = ["__version__", "open_render", "read_events"]
 

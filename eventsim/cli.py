@@ -5,19 +5,19 @@ import sys
 
 import click
 
-from eventsim import __version__
-from eventsim.errors import EventsimError
+from eventsim.errors import USER_ERRORS
+from eventsim.version import __version__
 
 __all__ = ["main"]
 
 
 class _Group(click.Group):
-    """Turns an EventsimError into one line on stderr and exit status 2, without a traceback."""
+    """Turns a user's error (any of ``USER_ERRORS``: eventsim's or the world's) into one line on stderr and exit status 2."""
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
-        except EventsimError as exc:
+        except USER_ERRORS as exc:
             click.echo(f"error: {exc}", err=True)
             sys.exit(2)
 

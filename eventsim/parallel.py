@@ -53,6 +53,7 @@ def run_tasks(
     unit: str = "frame",
     ray_address: str | None = None,
     max_retries: int = 3,
+    show_progress: bool = True,
 ) -> Iterator[tuple[dict[str, Any], Any]]:
     """Run ``fn(progress=..., **kwargs)`` for each kwargs dict in ``tasks``; yield (kwargs, result).
 
@@ -63,10 +64,10 @@ def run_tasks(
     With ``ray_address`` (``"auto"``, ``"HOST:PORT"`` of a head, ``"ray://HOST:10001"``, or
     ``"local"`` for a private single-machine cluster) each task is a Ray task of one CPU, retried
     up to ``max_retries`` times when it fails or its worker dies; ``workers`` is then ignored (the
-    cluster's CPUs decide).
+    cluster's CPUs decide). ``show_progress=False`` hides the bar (the tasks still report to it).
     """
     tasks = list(tasks)
-    with tqdm(total=total_units, desc=desc, unit=unit, dynamic_ncols=True, smoothing=0.05) as bar:
+    with tqdm(total=total_units, desc=desc, unit=unit, dynamic_ncols=True, smoothing=0.05, disable=not show_progress) as bar:
         if ray_address is not None:
             yield from _run_ray(fn, tasks, address=ray_address, bar=bar, max_retries=max_retries)
             return

@@ -29,7 +29,8 @@ import numpy as np
 
 from eventsim.convert.config import ConvertConfig
 from eventsim.convert.sequence import KERNEL_FRAMES, SequenceSimulator, convert_sequence
-from eventsim.formats.render_zarr import RenderWriter, open_render
+from eventsim.formats.events_h5 import EVENTS_NAME
+from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter, open_render
 
 # --- constants
 N_FRAMES = 101  # 100 intervals
@@ -103,9 +104,9 @@ def main() -> None:
         config = ConvertConfig()  # the paper's setting: C drawn from [0.15, 0.25]
     else:
         frames, t_us = grating_frames()
-        render = Path(tmp.name) / "render.zarr"
+        render = Path(tmp.name) / RENDER_NAME
         write_render(render, frames, t_us)
-    out = Path(tmp.name) / "events.h5"
+    out = Path(tmp.name) / EVENTS_NAME
     print(f"input: {render if args.render else 'grating'}  {frames.shape[0]} frames of {frames.shape[2]}x{frames.shape[1]}")
 
     # --- simulate, then convert end to end
@@ -115,7 +116,7 @@ def main() -> None:
         results = [run() for _ in range(args.repeats)]
         rows.append(report(name, [r[0] for r in results], [r[1] for r in results], results[0][2], len(frames), frames.shape[1] * frames.shape[2]))
     if out.exists():
-        print(f"events.h5: {out.stat().st_size / 1e6:.1f} MB, {out.stat().st_size / rows[-1]['events']:.2f} bytes/event")
+        print(f"{EVENTS_NAME}: {out.stat().st_size / 1e6:.1f} MB, {out.stat().st_size / rows[-1]['events']:.2f} bytes/event")
 
     # --- write
     if args.json:

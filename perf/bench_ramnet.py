@@ -32,8 +32,6 @@ import torch
 import ramnet
 from ramnet.representations import voxel_grids_by_time
 
-MODELS = ["ramnet", "e", "i", "ei", "ei-ff"]
-
 
 def _timed(fn: Callable[[], object], device: torch.device, warmup: int, repeats: int) -> float:
     """Median wall time of ``fn`` in ms."""
@@ -99,7 +97,7 @@ def _time_voxel_grids(height: int, width: int, repeats: int) -> list[dict[str, o
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--models", nargs="+", default=MODELS, choices=MODELS, help="models to time")
+    parser.add_argument("--models", nargs="+", default=ramnet.list_models(), choices=ramnet.list_models(), help="models to time")
     parser.add_argument("--device", nargs="+", default=None, help="devices (default: cpu, and cuda if available)")
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2], help="torch intra-op thread counts (CPU)")
     parser.add_argument("--height", type=int, default=256)

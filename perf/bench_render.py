@@ -33,7 +33,7 @@ import numpy as np  # noqa: E402
 import scenes  # noqa: E402
 from eventsim.render.config import RenderConfig  # noqa: E402
 from eventsim.render.renderer import CameraRenderer  # noqa: E402
-from eventsim.render.sequence import EGO_CAMERA, fog_within_view, render_sequence  # noqa: E402
+from eventsim.render.sequence import fog_within_view, render_sequence  # noqa: E402
 from eventsim.seeds import sequence_seed  # noqa: E402
 
 
@@ -50,7 +50,7 @@ def measure_town(town: int, frames: int) -> dict:
     driver.reset()
     classes = model.geom_user[:, 0].astype(np.uint8)
     out = {"town": town, "ngeom": int(model.ngeom)}
-    with CameraRenderer(model, EGO_CAMERA, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m, class_of_geom=classes,
+    with CameraRenderer(model, scenes.CAMERA_NAME, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m, class_of_geom=classes,
                         sky_class=scenes.SKY_CLASS, view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as r:
         drawn, gray_s, label_s, phys_s = [], 0.0, 0.0, 0.0
         for i in range(frames):

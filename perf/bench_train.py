@@ -19,7 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-MODELS = ["ramnet", "e", "i", "ei", "ei-ff"]
+from eventsim.formats.manifest import MANIFEST_NAME
+from ramnet.registry import list_models
 
 
 def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dict[str, float]:
@@ -35,7 +36,7 @@ def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dic
     load, compute = [], []
     for it in range(iterations + 1):
         t0 = time.perf_counter()
-        batch = T._load_batch(ds, T._batch_indices(it, profile.batch_size, len(ds), 0), torch.device("cpu"))
+        batch = T.training_batch(ds, it, profile.batch_size, seed=0, device=torch.device("cpu"))
         t1 = time.perf_counter()
         T.train_step(model, optimizer, batch, profile.si_lambda)
         t2 = time.perf_counter()
@@ -50,7 +51,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--data", type=Path, default=Path("benchmark-data/quick"), help="a generated dataset folder")
     parser.add_argument("--profile", default="quick", help="the profile whose crop, batch and widths are used")
-    parser.add_argument("--models", nargs="+", default=MODELS, choices=MODELS)
+    parser.add_argument("--models", nargs="+", default=list_models(), choices=list_models())
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--iterations", type=int, default=5, help="timed iterations per model")
     parser.add_argument("--json", default=None, help="also write the results to this file")
@@ -62,8 +63,8 @@ def main() -> None:
         torch.set_num_threads(int(args.child[1]))
         print(json.dumps(time_model(args.child[0], args.data, args.profile, args.iterations)))
         return
-    if not (args.data / "dataset.json").exists():
-        sys.exit(f"{args.data}: no dataset.json; generate one first (benchmark run --profile {args.profile}, or eventsim render + convert)")
+    if not (args.data / MANIFEST_NAME).exists():
+        sys.exit(f"{args.data}: no {MANIFEST_NAME}; generate one first (benchmark run --profile {args.profile}, or eventsim render + convert)")
     rows = []
     for threads in args.threads:
         for name in args.models:

@@ -9,7 +9,7 @@ Public API::
     depth = model.decode(state)                   # normalised log depth in (0, 1)
 
 Modules: layers, recurrent, decoder (building blocks); ramnet (RAM Net); baselines (E, I, E+I,
-E+I no recurrency); registry (build_model); representations (voxel grids, log depth); losses;
+E+I no recurrency); registry (build_model); representations (log depth, and eventsim's voxel grids re-exported); losses;
 datasets (torch datasets over the generated folder, imported lazily); checkpoint.
 """
 

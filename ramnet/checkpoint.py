@@ -11,7 +11,7 @@ from typing import Any, Optional
 import torch
 from torch import nn
 
-from ramnet.registry import build_model
+from ramnet.registry import build_model, build_options
 from ramnet.representations import DepthEncoding
 
 __all__ = ["save_checkpoint", "load_checkpoint"]
@@ -21,13 +21,10 @@ _FORMAT = "ramnet-checkpoint/1"
 
 def save_checkpoint(path: Path, model: nn.Module, *, depth_encoding: DepthEncoding, extra: Optional[dict[str, Any]] = None) -> None:
     """Write ``model`` (built by :func:`ramnet.build_model`) with its options and depth encoding."""
-    options = getattr(model, "build_options", None)
-    if options is None:
-        raise ValueError("model has no build_options: build it with ramnet.build_model(name, ...)")
     torch.save(
         {
             "format": _FORMAT,
-            "build_options": dict(options),
+            "build_options": dict(build_options(model)),
             "depth_encoding": depth_encoding.to_dict(),
             "state_dict": model.state_dict(),
             "extra": dict(extra or {}),

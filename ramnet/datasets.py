@@ -1,16 +1,18 @@
-"""Torch datasets over a generated dataset folder (docs/DESIGN.md: ``DATA/townNN/seq_NNNN/``).
+"""Torch datasets over a generated dataset folder (docs/FORMAT.md: ``DATA/townNN/seq_NNNN/``).
 
-Data are read only through the project's format modules: :func:`eventsim.open_render` for
-``render.zarr`` and :func:`eventsim.read_events` for ``events.h5``; the split of a sequence comes
-from ``DATA/dataset.json``. Nothing loads a whole sequence: every item reads the frames, labels and
-events of its own time span, so DataLoader workers scale.
+Data are read only through the project's format modules (``eventsim/formats/``), which also name
+the files: ``render_zarr.open_render`` for ``render.zarr``, ``events_h5.read_events`` for
+``events.h5``, and the split of a sequence from ``manifest.load_manifest`` (``DATA/dataset.json``).
+Nothing loads a whole sequence: every item reads the frames, labels and events of its own time
+span, so DataLoader workers scale.
 
 **Timeline** (the released ``data_loader/dataset.py``, Sec. 2.2 of ramnet-released-code.md). The
-labels (depth, rgb) come at ``label_t_us`` (25 Hz). Voxel grid ``j >= 1`` holds the events with
-``label_t_us[j-1] <= t < label_t_us[j]`` (40 ms) and has the depth label of ``label_t_us[j]``; grid 0
-would hold the events before the first frame and does not exist. A frame is used every
-``K = label_rate / frame_rate`` grids (K = 5 at 5 Hz, 25 at 1 Hz): package ``p`` is the grids
-``j = pK+1 .. pK+K`` followed by the frame at ``label_t_us[(p+1)K]``, the time of its last grid.
+labels (depth, rgb) come at ``label_t_us``, at the render's ``label_rate_hz`` (25 Hz). Voxel grid
+``j >= 1`` holds the events with ``label_t_us[j-1] <= t < label_t_us[j]`` (40 ms) and has the depth
+label of ``label_t_us[j]``; grid 0 would hold the events before the first frame and does not exist.
+A frame is used every ``K = label_rate / frame_rate`` grids (K = 5 at 5 Hz, 25 at 1 Hz): package
+``p`` is the grids ``j = pK+1 .. pK+K`` followed by the frame at ``label_t_us[(p+1)K]``, the time of
+its last grid.
 
 **Image input**: the gray ``intensity`` frame at the label time, divided by 255 (the render's gray is
 0.299 R + 0.587 G + 0.114 B, the released code's 0.2989 / 0.5870 / 0.1140 to rounding), shape (1, H, W).
@@ -23,6 +25,7 @@ as released. ``event_input="window"`` gives one grid over a package's whole span
 the input of the feed-forward "E+I no recurrency" baseline.
 """
 
+import os
 from pathlib import Path
 from typing import Any, Optional, Union
 
@@ -30,6 +33,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from eventsim.errors import FormatError
+from eventsim.formats.events_h5 import EVENTS_NAME, read_events
+from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
+from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from ramnet.representations import NUM_BINS, DepthEncoding, voxel_grids_by_time
 
 __all__ = ["SequenceDataset", "StreamDataset", "sequence_keys"]
@@ -39,8 +46,6 @@ _EVENT_INPUTS = ("packages", "window")
 
 def sequence_keys(root: Union[str, Path], split: str) -> list[str]:
     """The sequences (``townNN/seq_NNNN``) of a split ("train", "val", "test") in ``root/dataset.json``, sorted."""
-    from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
-
     path = Path(root) / MANIFEST_NAME
     if not path.exists():
         raise FileNotFoundError(f"{path}: no manifest; is {root} a dataset folder written by `eventsim render`?")
@@ -55,19 +60,19 @@ class _Sequence:
     """One sequence's timing and lazily opened files (reopened per process, so workers are safe)."""
 
     def __init__(self, root: Path, key: str) -> None:
-        import eventsim
-
         self.key = key
-        self.render_path = root / key / "render.zarr"
-        self.events_path = root / key / "events.h5"
+        self.render_path = root / key / RENDER_NAME
+        self.events_path = root / key / EVENTS_NAME
         if not self.events_path.exists():
             raise FileNotFoundError(f"{self.events_path}: missing (run `eventsim convert` first)")
-        group = eventsim.open_render(self.render_path)
+        group = open_render(self.render_path)
         self.label_t_us = np.asarray(group["label_t_us"][:], dtype=np.int64)
         frame_t = np.asarray(group["t_us"][:], dtype=np.int64)
         self.frame_index = np.searchsorted(frame_t, self.label_t_us)  # each label time is a frame time
         self.height, self.width = group["intensity"].shape[1:]
-        self.label_rate_hz = float(group.attrs.get("label_rate_hz", 25))
+        if "label_rate_hz" not in group.attrs:
+            raise FormatError(f"{self.render_path}: no label_rate_hz attribute (docs/FORMAT.md); render it again with `eventsim render`")
+        self.label_rate_hz = float(group.attrs["label_rate_hz"])
         self._group = None
         self._pid = None
 
@@ -75,12 +80,8 @@ class _Sequence:
         return {**self.__dict__, "_group": None, "_pid": None}
 
     def group(self):
-        import os
-
-        import eventsim
-
         if self._group is None or self._pid != os.getpid():
-            self._group = eventsim.open_render(self.render_path)
+            self._group = open_render(self.render_path)
             self._pid = os.getpid()
         return self._group
 
@@ -97,9 +98,7 @@ class _Sequence:
 
     def voxel_grids(self, edges_us: np.ndarray, num_bins: int) -> np.ndarray:
         """One grid per ``[edges[g], edges[g+1])``: (G, num_bins, H, W)."""
-        import eventsim
-
-        ev = eventsim.read_events(self.events_path, int(edges_us[0]), int(edges_us[-1]))
+        ev = read_events(self.events_path, int(edges_us[0]), int(edges_us[-1]))
         return voxel_grids_by_time(ev["x"], ev["y"], ev["t"], ev["p"], edges_us, height=self.height, width=self.width, num_bins=num_bins)
 
 

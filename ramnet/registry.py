@@ -1,9 +1,11 @@
 """Model builders and the name -> builder registry behind :func:`ramnet.build_model`.
 
-Names (docs/DESIGN.md): ``"ramnet"``, ``"e"``, ``"i"``, ``"ei"``, ``"ei-ff"``. Every builder is
-keyword-only; ``base_channels`` and ``num_encoders`` make small profiles possible. The arguments a
-model was built with are kept on it as ``model.build_options`` (with ``"name"``), so a checkpoint
-can rebuild it (:mod:`ramnet.checkpoint`).
+The one list of model names (the paper's models, README.md "Benchmark"): ``"ramnet"``, ``"e"``,
+``"i"``, ``"ei"``, ``"ei-ff"``, in that order. Every builder is keyword-only; ``base_channels`` and
+``num_encoders`` make small profiles possible. The arguments a model was built with are kept on it
+as ``model.build_options`` (with ``"name"``), so a checkpoint can rebuild it
+(:mod:`ramnet.checkpoint`) and the benchmark can look up how to feed it by name
+(:func:`model_name`), not by its type.
 """
 
 from collections.abc import Callable
@@ -14,7 +16,7 @@ from torch import nn
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet
 from ramnet.ramnet import RAMNet
 
-__all__ = ["MODELS", "build_model", "list_models"]
+__all__ = ["MODELS", "build_model", "build_options", "list_models", "model_name"]
 
 
 def _ramnet(**options: Any) -> nn.Module:
@@ -69,3 +71,24 @@ def build_model(name: str, **options: Any) -> nn.Module:
         raise TypeError(f"build_model({name!r}): {exc}") from None
     model.build_options = {"name": name, **options}
     return model
+
+
+def build_options(model: nn.Module) -> dict[str, Any]:
+    """The arguments ``model`` was built with, ``"name"`` included (kept by :func:`build_model`).
+
+    Raises:
+        ValueError: ``model`` was not built by :func:`build_model`.
+    """
+    options = getattr(model, "build_options", None)
+    if options is None:
+        raise ValueError(f"{type(model).__name__} has no build_options: build it with ramnet.build_model(name, ...)")
+    return options
+
+
+def model_name(model: nn.Module) -> str:
+    """The registry name ``model`` was built under, e.g. ``"ei"``.
+
+    Raises:
+        ValueError: ``model`` was not built by :func:`build_model`.
+    """
+    return build_options(model)["name"]

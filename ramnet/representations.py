@@ -1,24 +1,9 @@
 """Event and depth representations: E2VID voxel grids and the normalised log depth (paper Sec. III-D/E).
 
-Pure functions on NumPy arrays; none mutates its input.
-
-**Voxel grid** (``events_to_voxel_grid``, as rpg_e2vid ``utils/inference_utils.py:events_to_voxel_grid``
-and the released ``utils/event_tensor_utils.py``): B bins (5); per window the event times are mapped to
-``t* = (B - 1) (t - t_0) / (t_last - t_0)``; every event adds ``p (1 - (t* - floor t*))`` to bin
-``floor t*`` and ``p (t* - floor t*)`` to the next bin (bilinear in time), polarity {0, 1} -> {-1, +1}.
-Then the non-zero entries of each grid are standardised to mean 0 and (population) std 1, zeros stay
-zero (released ``VoxelGridDataset``, ``normalize: true``; Sec. III-F).
-
-* An **empty** window gives an all-zero grid.
-* A **single-event** window (or any window with ``t_last == t_0``) has ``t_last - t_0 = 0``; as in
-  E2VID the span is replaced by 1 us, so every event lands entirely in bin 0. A single event's
-  grid then has one non-zero entry (+-1); its std is 0, so normalisation is skipped (released
-  behaviour), and the entry stays at its polarity.
-* ``t_0`` and ``t_last`` are the earliest and latest event of the window (equal to the first and
-  last for the time-sorted events of events.h5; the min/max keeps unsorted input safe).
-
-Deviation from the released code: the released ``np.int`` casts fail on NumPy >= 1.24; here bins
-come from ``np.floor``, and several grids are built in one ``np.bincount`` pass.
+The voxel grids are the generator's (:mod:`eventsim.voxel_grids`, NumPy only, so ``eventsim
+export`` needs no torch); they are re-exported here so that the models, the datasets and the
+benchmark import every representation from one place. The log depth is RAM Net's own. Pure
+functions; none mutates its input.
 
 **Log depth** (Sec. III-E, released ``dataset.py:296-305``): ``D = clip(1 + ln(clip(d, 0, Dmax) / Dmax) /
 alpha, 0, 1)``; its inverse ``d = Dmax exp(alpha (D - 1))``, clipped to ``[Dmax e^-alpha, Dmax]`` (released
@@ -28,9 +13,11 @@ config has no ``reg_factor``, which became ``False`` and turned every target int
 """
 
 from dataclasses import asdict, dataclass
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import numpy as np
+
+from eventsim.voxel_grids import NUM_BINS, events_to_voxel_grid, normalize_voxel_grid, voxel_grids_by_count, voxel_grids_by_time
 
 try:  # torch is optional for the log-depth functions
     import torch
@@ -47,143 +34,6 @@ __all__ = [
     "voxel_grids_by_count",
     "normalize_voxel_grid",
 ]
-
-NUM_BINS = 5
-
-
-def _as_events(x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, ...]:
-    x, y, t, p = (np.asarray(a) for a in (x, y, t, p))
-    if not (x.shape == y.shape == t.shape == p.shape) or x.ndim != 1:
-        raise ValueError(f"x, y, t, p must be 1-D of one length, got shapes {x.shape}, {y.shape}, {t.shape}, {p.shape}")
-    return x, y, t, p
-
-
-def _voxel_grids(
-    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, bounds: np.ndarray, num_bins: int, height: int, width: int, normalize: bool
-) -> np.ndarray:
-    """Grids (G, num_bins, height, width) float32; grid g holds the events ``bounds[g]:bounds[g+1]``."""
-    if num_bins < 1:
-        raise ValueError(f"num_bins must be >= 1, got {num_bins}")
-    num_grids = len(bounds) - 1
-    size = num_bins * height * width
-    if len(x) == 0 or num_grids == 0:
-        return np.zeros((num_grids, num_bins, height, width), np.float32)
-    if x.max(initial=0) >= width or y.max(initial=0) >= height or (x.min() < 0) or (y.min() < 0):
-        raise ValueError(f"event coordinates outside the {width}x{height} sensor")
-    counts = np.diff(bounds)
-    if np.any(counts < 0):
-        raise ValueError("bounds must be non-decreasing")
-    # only the events inside [bounds[0], bounds[-1])
-    sl = slice(int(bounds[0]), int(bounds[-1]))
-    x, y, t, p = x[sl], y[sl], t[sl].astype(np.int64), p[sl]
-    grid_id = np.repeat(np.arange(num_grids), counts)
-    nonempty = counts > 0
-    starts = (bounds[:-1] - bounds[0])[nonempty]
-    t0 = np.zeros(num_grids, np.int64)
-    t1 = np.zeros(num_grids, np.int64)
-    t0[nonempty] = np.minimum.reduceat(t, starts)
-    t1[nonempty] = np.maximum.reduceat(t, starts)
-    span = (t1 - t0).astype(np.float64)
-    span[span == 0] = 1.0  # E2VID: deltaT == 0 -> 1
-    ts = (num_bins - 1) * (t - t0[grid_id]).astype(np.float64) / span[grid_id]
-    bins = np.floor(ts).astype(np.int64)
-    dts = ts - bins
-    pol = np.where(p > 0, 1.0, -1.0)
-    base = grid_id * size + y.astype(np.int64) * width + x.astype(np.int64)
-    left = bins < num_bins  # always true for t* <= B - 1; kept as in E2VID
-    right = bins + 1 < num_bins
-    flat = np.bincount(base[left] + bins[left] * height * width, weights=pol[left] * (1.0 - dts[left]), minlength=num_grids * size)
-    flat += np.bincount(base[right] + (bins[right] + 1) * height * width, weights=pol[right] * dts[right], minlength=num_grids * size)
-    grids = flat.reshape(num_grids, size)
-    if normalize:
-        grids = _normalize_rows(grids)
-    return grids.astype(np.float32, copy=False).reshape(num_grids, num_bins, height, width)
-
-
-def _normalize_rows(grids: np.ndarray) -> np.ndarray:
-    """Standardise the non-zero entries of each row (float64 in, float32 out)."""
-    nz = grids != 0
-    n = np.count_nonzero(nz, axis=1)
-    safe_n = np.maximum(n, 1)
-    mean = grids.sum(axis=1) / safe_n
-    var = np.maximum(np.einsum("ij,ij->i", grids, grids) / safe_n - mean**2, 0.0)  # population variance
-    std = np.sqrt(var)
-    ok = (n > 0) & (std > 0)  # released: skipped if std == 0
-    scale = np.where(ok, 1.0 / np.where(ok, std, 1.0), 1.0)
-    shift = np.where(ok, mean, 0.0)
-    out = ((grids - shift[:, None]) * scale[:, None]).astype(np.float32)
-    out[~nz] = 0.0
-    return out
-
-
-def normalize_voxel_grid(grid: np.ndarray) -> np.ndarray:
-    """Non-zero entries of one grid to mean 0, std 1 (population); zeros stay; unchanged if std is 0."""
-    grid = np.asarray(grid)
-    return _normalize_rows(grid.reshape(1, -1).astype(np.float64)).reshape(grid.shape)
-
-
-def events_to_voxel_grid(
-    x: np.ndarray, y: np.ndarray, t: np.ndarray, p: np.ndarray, *, height: int, width: int, num_bins: int = NUM_BINS, normalize: bool = True
-) -> np.ndarray:
-    """One voxel grid (num_bins, height, width) float32 from all the given events.
-
-    Args:
-        x, y: pixel column and row (N,) integers. t: times (N,) in us, sorted. p: polarity (N,), 1 = brighter, 0 (or -1) = darker.
-        height, width: sensor size. num_bins: B. normalize: standardise the non-zero entries.
-    """
-    x, y, t, p = _as_events(x, y, t, p)
-    return _voxel_grids(x, y, t, p, np.array([0, len(x)]), num_bins, height, width, normalize)[0]
-
-
-def voxel_grids_by_time(
-    x: np.ndarray,
-    y: np.ndarray,
-    t: np.ndarray,
-    p: np.ndarray,
-    t_edges_us: np.ndarray,
-    *,
-    height: int,
-    width: int,
-    num_bins: int = NUM_BINS,
-    normalize: bool = True,
-) -> np.ndarray:
-    """One grid per time window ``[t_edges_us[g], t_edges_us[g+1])``: (G, num_bins, H, W) float32.
-
-    ``t`` must be sorted (events.h5 guarantees it); e.g. edges every 40 ms give the 25 Hz grids.
-    """
-    x, y, t, p = _as_events(x, y, t, p)
-    edges = np.asarray(t_edges_us, dtype=np.int64)
-    if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) < 0):
-        raise ValueError(f"t_edges_us must be a non-decreasing 1-D array of at least 2 times, got {edges!r}")
-    bounds = np.searchsorted(t, edges, side="left")
-    return _voxel_grids(x, y, t, p, bounds, num_bins, height, width, normalize)
-
-
-def voxel_grids_by_count(
-    x: np.ndarray,
-    y: np.ndarray,
-    t: np.ndarray,
-    p: np.ndarray,
-    events_per_grid: int,
-    *,
-    height: int,
-    width: int,
-    num_bins: int = NUM_BINS,
-    normalize: bool = True,
-) -> np.ndarray:
-    """One grid per ``events_per_grid`` consecutive events (MVSEC packets); a shorter tail is dropped.
-
-    Returns (G, num_bins, H, W) float32 with G = N // events_per_grid.
-    """
-    if events_per_grid < 1:
-        raise ValueError(f"events_per_grid must be >= 1, got {events_per_grid}")
-    x, y, t, p = _as_events(x, y, t, p)
-    bounds = np.arange(len(x) // events_per_grid + 1) * events_per_grid
-    return _voxel_grids(x, y, t, p, bounds, num_bins, height, width, normalize)
-
-
-# --- depth
-
 
 ArrayLike = Union[np.ndarray, "torch.Tensor"]
 

@@ -11,14 +11,13 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from scenes.layout import AREAS, MAP_SEEDS, PARK_W, Layout, town_layout
+from scenes.classes import SemanticClass
+from scenes.layout import AREAS, MAP_SEEDS, PARK_W, Layout, Road, town_layout
 
 __all__ = ["G", "Plan", "town_plan", "parked_cars", "car_geoms", "material_spec"]
 
 ROAD_Z = 0.02  # top of the carriageway
 SIDEWALK_Z = 0.15
-BUILDING, FENCE, POLE, ROADLINE, ROAD, SIDEWALK, VEGETATION, VEHICLE, WALL = 1, 2, 5, 6, 7, 8, 9, 10, 11
-TRAFFICSIGN, GROUND, GUARDRAIL, TRAFFICLIGHT, STATIC, WATER, TERRAIN = 12, 14, 17, 18, 19, 21, 22
 
 
 @dataclass(frozen=True)
@@ -31,12 +30,14 @@ class G:
     yaw: float
     mat: str
     rgba: tuple
-    cls: int
+    cls: int  # a SemanticClass
     roll: float = 0.0
 
 
 @dataclass(frozen=True)
 class Plan:
+    """A map's static content: its geoms, the slots parked cars may take, and where pedestrians walk."""
+
     geoms: tuple
     parking: np.ndarray  # (P, 3) x, y, yaw of parking slots
     sidewalks: tuple  # ((p0, p1), ...) pedestrian walking segments, 2-vectors, on sidewalks
@@ -59,7 +60,7 @@ def material_spec(mat: str) -> tuple[str, bool, tuple, float]:
     return tex, uniform, texrepeat, emission
 
 
-def _rgba(rng, base, var=0.08) -> tuple:
+def _rgba(rng: np.random.Generator, base: tuple, var: float = 0.08) -> tuple:
     c = np.clip(np.asarray(base, float) + rng.uniform(-var, var, 3), 0, 1)
     return (float(c[0]), float(c[1]), float(c[2]), 1.0)
 
@@ -69,22 +70,22 @@ class _Occupancy:
 
     RES = 0.5
 
-    def __init__(self, bounds, margin=150.0):
+    def __init__(self, bounds: tuple[float, float, float, float], margin: float = 150.0) -> None:
         self.x0, self.y0 = bounds[0] - margin, bounds[1] - margin
         w = int((bounds[2] - bounds[0] + 2 * margin) / self.RES) + 1
         h = int((bounds[3] - bounds[1] + 2 * margin) / self.RES) + 1
         self.grid = np.zeros((h, w), np.uint8)
 
-    def _px(self, xy):
+    def _px(self, xy: np.ndarray) -> np.ndarray:
         return np.round((np.asarray(xy) - (self.x0, self.y0)) / self.RES).astype(np.int32)
 
-    def stamp_line(self, pts, width):
+    def stamp_line(self, pts: np.ndarray, width: float) -> None:
         cv2.polylines(self.grid, [self._px(pts)], False, 1, max(1, int(width / self.RES)))
 
-    def stamp_poly(self, poly):
+    def stamp_poly(self, poly: np.ndarray) -> None:
         cv2.fillPoly(self.grid, [self._px(poly)], 1)
 
-    def free(self, poly) -> bool:
+    def free(self, poly: np.ndarray) -> bool:
         px = self._px(poly)
         lo, hi = px.min(0), px.max(0) + 1
         if (lo < 0).any() or hi[0] >= self.grid.shape[1] or hi[1] >= self.grid.shape[0]:
@@ -94,16 +95,18 @@ class _Occupancy:
         return not (mask & self.grid[lo[1]:hi[1], lo[0]:hi[0]]).any()
 
 
-def _rect(c, t, hl, hw):
+def _rect(c: np.ndarray, t: np.ndarray, hl: float, hw: float) -> np.ndarray:
+    """The corners of a rectangle centred at ``c``, half length ``hl`` along unit ``t``, half width ``hw``."""
     n = np.array([-t[1], t[0]])
     return np.array([c + t * hl + n * hw, c - t * hl + n * hw, c - t * hl - n * hw, c + t * hl - n * hw])
 
 
-def _yaw(t) -> float:
+def _yaw(t: np.ndarray) -> float:
     return float(np.arctan2(t[1], t[0]))
 
 
-def _strip(road, s0, s1, offset, half_w, z_top, thick, mat, rgba, cls, out, overlap=0.0, alt=0.0):
+def _strip(road: Road, s0: float, s1: float, offset: float, half_w: float, z_top: float, thick: float, mat: str,
+           rgba: tuple, cls: int, out: list[G], overlap: float = 0.0, alt: float = 0.0) -> None:
     """Boxes covering the band [offset - half_w, offset + half_w] beside the centre line over [s0, s1]."""
     cuts = [s0] + [c for c in road.cum[1:-1] if s0 < c < s1] + [s1]
     for k in range(len(cuts) - 1):
@@ -130,204 +133,327 @@ BUILDING_COLOURS = {
 SIGNS = ("sign_stop", "sign_limit", "sign_yield", "sign_arrow")
 
 
-def _building(rng, zone, c, t, w, d, h, out):
+def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray, w: float, d: float, h: float,
+              out: list[G]) -> None:
+    """A block building of footprint w x d and height h at ``c`` facing along ``t``, styled for its zone."""
     style = FACADE_STYLES[zone][rng.integers(len(FACADE_STYLES[zone]))]
     floor = {"downtown": 3.5, "suburb": 3.0, "industrial": 6.0}[zone]
     bay = {"facade_office": 3.0, "facade_brick": 3.5, "facade_concrete": 4.0, "facade_house": 4.0, "facade_industrial": 6.0}[style]
     nu, nv = max(1, round(0.5 * (w + d) / bay)), max(1, round(h / floor))
     colour = _rgba(rng, BUILDING_COLOURS[zone][rng.integers(len(BUILDING_COLOURS[zone]))], 0.05)
-    out.append(G("box", (w / 2, d / 2, h / 2), (float(c[0]), float(c[1]), h / 2), _yaw(t), f"{style}|{nu}x{nv}", colour, BUILDING))
+    out.append(G("box", (w / 2, d / 2, h / 2), (float(c[0]), float(c[1]), h / 2), _yaw(t), f"{style}|{nu}x{nv}", colour, SemanticClass.BUILDING))
     if zone == "suburb":  # gable roof: a box rolled 45 degrees about the ridge
         r = (d / 2 + 0.4) / np.sqrt(2)
         roof = _rgba(rng, [(0.55, 0.25, 0.2), (0.3, 0.3, 0.33), (0.45, 0.35, 0.3)][rng.integers(3)], 0.04)
-        out.append(G("box", (w / 2 + 0.3, r, r), (float(c[0]), float(c[1]), h), _yaw(t), "roof", roof, BUILDING, np.pi / 4))
+        out.append(G("box", (w / 2 + 0.3, r, r), (float(c[0]), float(c[1]), h), _yaw(t), "roof", roof, SemanticClass.BUILDING, np.pi / 4))
     elif zone == "downtown" and h > 30 and rng.random() < 0.5:  # setback top floors
         h2 = rng.uniform(6, 20)
         out.append(G("box", (w * 0.35, d * 0.35, h2 / 2), (float(c[0]), float(c[1]), h + h2 / 2), _yaw(t),
-                     f"{style}|{max(1, nu // 2)}x{max(1, round(h2 / floor))}", colour, BUILDING))
+                     f"{style}|{max(1, nu // 2)}x{max(1, round(h2 / floor))}", colour, SemanticClass.BUILDING))
     elif zone == "industrial" and rng.random() < 0.4:  # rooftop unit / chimney
-        out.append(G("cylinder", (0.6, 4.0, 0), (float(c[0]), float(c[1]), h + 4.0), 0.0, "metal", (0.6, 0.55, 0.5, 1), STATIC))
+        out.append(G("cylinder", (0.6, 4.0, 0), (float(c[0]), float(c[1]), h + 4.0), 0.0, "metal", (0.6, 0.55, 0.5, 1), SemanticClass.STATIC))
 
 
-def _tree(rng, x, y, out, scale=1.0):
+def _tree(rng: np.random.Generator, x: float, y: float, out: list[G], scale: float = 1.0) -> None:
+    """A trunk and a crown: a tall conifer ellipsoid three times in ten, else a broad one."""
     h = rng.uniform(3.0, 5.0) * scale
-    out.append(G("cylinder", (0.18 * scale, h / 2, 0), (x, y, h / 2), 0.0, "bark", (1, 1, 1, 1), VEGETATION))
+    out.append(G("cylinder", (0.18 * scale, h / 2, 0), (x, y, h / 2), 0.0, "bark", (1, 1, 1, 1), SemanticClass.VEGETATION))
     green = _rgba(rng, (0.8, 1.0, 0.8), 0.15)
     if rng.random() < 0.3:  # conifer
         r = rng.uniform(1.2, 1.8) * scale
-        out.append(G("ellipsoid", (r, r, 2.6 * r), (x, y, h + 1.6 * r), float(rng.uniform(0, 3)), "foliage", green, VEGETATION))
+        out.append(G("ellipsoid", (r, r, 2.6 * r), (x, y, h + 1.6 * r), float(rng.uniform(0, 3)), "foliage", green, SemanticClass.VEGETATION))
     else:
         r = rng.uniform(1.8, 3.0) * scale
-        out.append(G("ellipsoid", (r, r * rng.uniform(0.85, 1.1), 0.8 * r), (x, y, h + 0.5 * r), float(rng.uniform(0, 3)), "foliage", green, VEGETATION))
+        out.append(G("ellipsoid", (r, r * rng.uniform(0.85, 1.1), 0.8 * r), (x, y, h + 0.5 * r), float(rng.uniform(0, 3)), "foliage", green, SemanticClass.VEGETATION))
 
 
-def _streetlight(x, y, yaw_to_road, out):
-    out.append(G("cylinder", (0.1, 3.6, 0), (x, y, 3.6), 0.0, "metal", (0.45, 0.47, 0.5, 1), POLE))
+def _streetlight(x: float, y: float, yaw_to_road: float, out: list[G]) -> None:
+    out.append(G("cylinder", (0.1, 3.6, 0), (x, y, 3.6), 0.0, "metal", (0.45, 0.47, 0.5, 1), SemanticClass.POLE))
     dx, dy = np.cos(yaw_to_road), np.sin(yaw_to_road)
-    out.append(G("box", (0.9, 0.12, 0.08), (x + 0.9 * dx, y + 0.9 * dy, 7.1), float(yaw_to_road), "metal", (0.4, 0.42, 0.45, 1), POLE))
+    out.append(G("box", (0.9, 0.12, 0.08), (x + 0.9 * dx, y + 0.9 * dy, 7.1), float(yaw_to_road), "metal", (0.4, 0.42, 0.45, 1), SemanticClass.POLE))
 
 
-def _sign(rng, x, y, face_yaw, out, kind=None):
+def _sign(rng: np.random.Generator, x: float, y: float, face_yaw: float, out: list[G], kind: str | None = None) -> None:
+    """A sign on a post; ``kind`` None draws one of SIGNS."""
     kind = kind or SIGNS[rng.integers(len(SIGNS))]
-    out.append(G("cylinder", (0.05, 1.3, 0), (x, y, 1.3), 0.0, "metal", (0.6, 0.6, 0.62, 1), POLE))
-    out.append(G("box", (0.03, 0.4, 0.4), (x, y, 2.45), float(face_yaw), kind, (1, 1, 1, 1), TRAFFICSIGN))
+    out.append(G("cylinder", (0.05, 1.3, 0), (x, y, 1.3), 0.0, "metal", (0.6, 0.6, 0.62, 1), SemanticClass.POLE))
+    out.append(G("box", (0.03, 0.4, 0.4), (x, y, 2.45), float(face_yaw), kind, (1, 1, 1, 1), SemanticClass.TRAFFICSIGN))
 
 
-def _trafficlight(x, y, face_yaw, out):
-    out.append(G("cylinder", (0.09, 2.0, 0), (x, y, 2.0), 0.0, "metal", (0.25, 0.27, 0.3, 1), POLE))
-    out.append(G("box", (0.15, 0.2, 0.55), (x, y, 4.5), float(face_yaw), "trafficlight", (1, 1, 1, 1), TRAFFICLIGHT))
+def _trafficlight(x: float, y: float, face_yaw: float, out: list[G]) -> None:
+    out.append(G("cylinder", (0.09, 2.0, 0), (x, y, 2.0), 0.0, "metal", (0.25, 0.27, 0.3, 1), SemanticClass.POLE))
+    out.append(G("box", (0.15, 0.2, 0.55), (x, y, 4.5), float(face_yaw), "trafficlight", (1, 1, 1, 1), SemanticClass.TRAFFICLIGHT))
 
 
-def _roads(L: Layout, out, occ, sidewalks):
-    for ri, r in enumerate(L.roads):
-        ha, hb = L.node_hw[r.a], L.node_hw[r.b]
-        s0, s1 = ha, r.length - hb
-        curved = len(r.pts) > 2
-        ov = 0.35 if curved else 0.0
-        _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, "asphalt", (1, 1, 1, 1), ROAD, out, ov, 0.001)
-        white, yellow = (0.95, 0.95, 0.95, 1), (0.95, 0.78, 0.25, 1)
-        lz = ROAD_Z + 0.004
-        if r.lanes == 1:
-            _strip(r, s0, s1, 0.0, 0.07, lz, 0.004, "line_dashed|0.333x1", white if r.zone == "suburb" else yellow, ROADLINE, out, ov)
-        else:
-            for o in (-0.15, 0.15):
-                _strip(r, s0, s1, o, 0.06, lz, 0.004, "line_solid|0.1x1", yellow, ROADLINE, out, ov)
-            for o in (-r.lane_w, r.lane_w):
-                _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_dashed|0.333x1", white, ROADLINE, out, ov)
-        if r.park or r.lanes > 1:
-            for o in (-r.drive_hw + 0.1, r.drive_hw - 0.1):
-                _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_solid|0.1x1", white, ROADLINE, out, ov)
-        lv = 0.004 * r.level
-        for side in (-1, 1):
-            o = side * (r.half_w + r.sidewalk_w / 2)
-            _strip(r, s0 - 1.0, s1 + 1.0, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, "sidewalk", (1, 1, 1, 1), SIDEWALK, out, ov)
-            _strip(r, s0 - 1.0, s1 + 1.0, side * (r.half_w + 0.12), 0.12, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv,
-                   "concrete", (0.85, 0.85, 0.85, 1), SIDEWALK, out, ov)
-            pa, _ = r.sample(s0 + 2)
-            pb, _ = r.sample(s1 - 2)
-            _, ta = r.sample(s0 + 2)
-            n = np.array([-ta[1], ta[0]])
-            _, tb = r.sample(s1 - 2)
-            nb = np.array([-tb[1], tb[0]])
-            sidewalks.append((pa + n * o, pb + nb * o))
-        if r.zone == "downtown":  # zebra crossings at both ends, stripes across the road
-            for s, sgn in ((s0 + 1.6, 1), (s1 - 1.6, -1)):
-                p, t = r.sample(s)
-                out.append(G("box", (r.drive_hw, 1.5, 0.002), (float(p[0]), float(p[1]), ROAD_Z + 0.003), _yaw(t) + np.pi / 2,
-                             "crosswalk|0.5x0.5", (1, 1, 1, 1), ROADLINE))
-        occ.stamp_line(r.pts, 2 * (r.half_w + r.sidewalk_w))
+# --- roads and junctions ---------------------------------------------------------------------------
+
+Sidewalks = list[tuple[np.ndarray, np.ndarray]]  # (p0, p1) pedestrian walking segments
+
+
+def _carriageway(r: Road, s0: float, s1: float, ov: float, out: list[G]) -> None:
+    """The asphalt between the junctions and its lines: centre, lane and (with parking or two lanes) edge lines."""
+    _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, "asphalt", (1, 1, 1, 1), SemanticClass.ROAD, out, ov, 0.001)
+    white, yellow = (0.95, 0.95, 0.95, 1), (0.95, 0.78, 0.25, 1)
+    lz = ROAD_Z + 0.004
+    line = SemanticClass.ROADLINE
+    if r.lanes == 1:
+        _strip(r, s0, s1, 0.0, 0.07, lz, 0.004, "line_dashed|0.333x1", white if r.zone == "suburb" else yellow, line, out, ov)
+    else:
+        for o in (-0.15, 0.15):
+            _strip(r, s0, s1, o, 0.06, lz, 0.004, "line_solid|0.1x1", yellow, line, out, ov)
+        for o in (-r.lane_w, r.lane_w):
+            _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_dashed|0.333x1", white, line, out, ov)
+    if r.park or r.lanes > 1:
+        for o in (-r.drive_hw + 0.1, r.drive_hw - 0.1):
+            _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_solid|0.1x1", white, line, out, ov)
+
+
+def _sidewalks(r: Road, s0: float, s1: float, ov: float, out: list[G], sidewalks: Sidewalks) -> None:
+    """Both sidewalks and curbs, a metre past the junctions, and a pedestrian walk along the middle of each."""
+    lv = 0.004 * r.level
+    for side in (-1, 1):
+        o = side * (r.half_w + r.sidewalk_w / 2)
+        _strip(r, s0 - 1.0, s1 + 1.0, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, "sidewalk", (1, 1, 1, 1),
+               SemanticClass.SIDEWALK, out, ov)
+        _strip(r, s0 - 1.0, s1 + 1.0, side * (r.half_w + 0.12), 0.12, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv,
+               "concrete", (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, ov)
+        pa, ta = r.sample(s0 + 2)
+        pb, tb = r.sample(s1 - 2)
+        n = np.array([-ta[1], ta[0]])
+        nb = np.array([-tb[1], tb[0]])
+        sidewalks.append((pa + n * o, pb + nb * o))
+
+
+def _zebras(r: Road, s0: float, s1: float, out: list[G]) -> None:
+    """Zebra crossings at both ends, stripes across the road."""
+    for s in (s0 + 1.6, s1 - 1.6):
+        p, t = r.sample(s)
+        out.append(G("box", (r.drive_hw, 1.5, 0.002), (float(p[0]), float(p[1]), ROAD_Z + 0.003), _yaw(t) + np.pi / 2,
+                     "crosswalk|0.5x0.5", (1, 1, 1, 1), SemanticClass.ROADLINE))
+
+
+def _junctions(L: Layout, out: list[G], occ: _Occupancy) -> None:
+    """A square of asphalt under each node, just below the roads so their overlaps never z-fight."""
     for k, p in enumerate(L.nodes):
         r = L.roads[L.node_roads[k][0]]
         t = r.sample(0.0 if r.a == k else r.length)[1]
         hw = L.node_hw[k] + 0.4
-        out.append(G("box", (hw, hw, 0.009), (float(p[0]), float(p[1]), ROAD_Z - 0.002 - 0.009), _yaw(t), "asphalt", (1, 1, 1, 1), ROAD))
+        out.append(G("box", (hw, hw, 0.009), (float(p[0]), float(p[1]), ROAD_Z - 0.002 - 0.009), _yaw(t), "asphalt",
+                     (1, 1, 1, 1), SemanticClass.ROAD))
         occ.stamp_poly(_rect(p, t, hw, hw))
 
 
-def _frontage(L: Layout, rng, out, occ, parking):
-    """Buildings, fences, walls, trees, lights and signs along both sides of every road."""
+def _roads(L: Layout, out: list[G], occ: _Occupancy, sidewalks: Sidewalks) -> None:
+    """Carriageways, lane lines, sidewalks, curbs and zebra crossings of every road, and the junction patches."""
     for r in L.roads:
         s0, s1 = L.node_hw[r.a], r.length - L.node_hw[r.b]
-        zone = r.zone
+        ov = 0.35 if len(r.pts) > 2 else 0.0  # curved roads: overlap the boxes so the bends show no gaps
+        _carriageway(r, s0, s1, ov, out)
+        _sidewalks(r, s0, s1, ov, out, sidewalks)
+        if r.zone == "downtown":
+            _zebras(r, s0, s1, out)
+        occ.stamp_line(r.pts, 2 * (r.half_w + r.sidewalk_w))
+    _junctions(L, out, occ)
+
+
+# --- frontage: what stands along each kerb -------------------------------------------------------
+
+Parking = list[tuple[float, float, float]]  # x, y, yaw of each parking slot, as the plan collects them
+
+
+@dataclass(frozen=True)
+class _Kerb:
+    """One side of a road between its junctions: the strip where frontage stands."""
+
+    road: Road
+    side: int  # +1 left of the centre line (looking from node a to node b), -1 right
+    s0: float  # arc lengths where the road's straight part begins and ends
+    s1: float
+
+    @property
+    def edge(self) -> float:
+        """Distance of the sidewalk's outer edge from the centre line."""
+        return self.road.half_w + self.road.sidewalk_w
+
+    def at(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The centre-line point and tangent at arc length ``s``, and the unit normal towards this side."""
+        p, t = self.road.sample(s)
+        return p, t, self.side * np.array([-t[1], t[0]])
+
+
+@dataclass(frozen=True)
+class _Lot:
+    """A built plot: footprint w x d, setback from the sidewalk, gap to the next plot, and where it stands
+    (the centre-line point p, tangent t and normal n at its middle; c, the building's centre)."""
+
+    w: float
+    d: float
+    setback: float
+    gap: float
+    p: np.ndarray
+    t: np.ndarray
+    n: np.ndarray
+    c: np.ndarray
+
+
+def _lot_size(rng: np.random.Generator, zone: str) -> tuple[float, float, float, float, float]:
+    """Width, depth, setback, gap and height of the next plot of ``zone``: tight towers downtown, yards elsewhere."""
+    if zone == "downtown":
+        w, d, sb, gap = rng.uniform(12, 28), rng.uniform(14, 24), rng.uniform(0.6, 1.5), rng.uniform(0.0, 1.5)
+        h = rng.choice([rng.uniform(10, 30), rng.uniform(25, 60), rng.uniform(50, 95)], p=[0.5, 0.35, 0.15])
+    elif zone == "suburb":
+        w, d, sb, gap = rng.uniform(9, 15), rng.uniform(8, 12), rng.uniform(6, 10), rng.uniform(6, 14)
+        h = rng.uniform(3.5, 7.5)
+    else:
+        w, d, sb, gap = rng.uniform(22, 55), rng.uniform(18, 40), rng.uniform(6, 14), rng.uniform(8, 20)
+        h = rng.uniform(7, 16)
+    return w, d, sb, gap, h
+
+
+def _yard(rng: np.random.Generator, kerb: _Kerb, lot: _Lot, out: list[G], occ: _Occupancy, parking: Parking) -> None:
+    """A suburban front yard: a picket fence or a hedge along the sidewalk, a driveway slot, perhaps a tree."""
+    p, t, n, c, edge = lot.p, lot.t, lot.n, lot.c, kerb.edge
+    w, d, gap = lot.w, lot.d, lot.gap
+    fc = p + n * (edge + 0.8)
+    u = rng.random()
+    if u < 0.45:
+        out.append(G("box", ((w + gap) / 2 - 1.5, 0.04, 0.55), (float(fc[0]), float(fc[1]), 0.55), _yaw(t),
+                     f"fence|{max(1, round((w + gap) / 1.2))}x1", _rgba(rng, (0.9, 0.85, 0.8), 0.1), SemanticClass.FENCE))
+    elif u < 0.75:
+        out.append(G("box", ((w + gap) / 2 - 1.5, 0.4, 0.6), (float(fc[0]), float(fc[1]), 0.6), _yaw(t),
+                     f"hedge|{max(1, round(w / 2))}x1", _rgba(rng, (0.8, 1.0, 0.8), 0.1), SemanticClass.VEGETATION))
+    dp = p + t * (w / 2 + gap / 2) + n * (edge + 3.5)
+    if occ.free(_rect(dp, n, 2.4, 1.1)):  # driveway slot, car nose to the street
+        parking.append((dp[0], dp[1], _yaw(-n)))
+    tc = c + n * (d / 2 + rng.uniform(3, 8)) + t * rng.uniform(-w / 2, w / 2)
+    if rng.random() < 0.4:
+        _tree(rng, float(tc[0]), float(tc[1]), out, rng.uniform(1.0, 1.5))
+
+
+def _boundary_wall(rng: np.random.Generator, kerb: _Kerb, lot: _Lot, out: list[G]) -> None:
+    """An industrial plot's block wall, halfway between the sidewalk and the warehouse."""
+    wc = lot.p + lot.n * (kerb.edge + lot.setback * 0.5)
+    seg = (lot.w + lot.gap) / 2 - 4
+    if seg > 2:
+        out.append(G("box", (seg, 0.15, 1.2), (float(wc[0]), float(wc[1]), 1.2), _yaw(lot.t),
+                     f"wall|{max(1, round(seg / 2))}x1", _rgba(rng, (0.9, 0.9, 0.88), 0.06), SemanticClass.WALL))
+
+
+def _buildings(rng: np.random.Generator, kerb: _Kerb, out: list[G], occ: _Occupancy, parking: Parking) -> None:
+    """Plots one after another along the kerb, each building where the ground is free, with its yard or wall."""
+    zone = kerb.road.zone
+    s = kerb.s0 + rng.uniform(0, 4)
+    while s < kerb.s1 - 6:
+        w, d, sb, gap, h = _lot_size(rng, zone)
+        w = min(w, kerb.s1 - s)
+        if w < 7:
+            break
+        p, t, n = kerb.at(s + w / 2)
+        c = p + n * (kerb.edge + sb + d / 2)
+        if not occ.free(_rect(c, t, w / 2, d / 2)):
+            s += 2.0
+            continue
+        occ.stamp_poly(_rect(c, t, w / 2 + 0.3, d / 2 + 0.3))
+        _building(rng, zone, c, t, w, d, h, out)
+        lot = _Lot(w, d, sb, gap, p, t, n, c)
+        if zone == "suburb":
+            _yard(rng, kerb, lot, out, occ, parking)
+        elif zone == "industrial" and rng.random() < 0.6:
+            _boundary_wall(rng, kerb, lot, out)
+        s += w + gap
+
+
+FURNITURE_STEP_M = {"downtown": 26.0, "suburb": 24.0, "industrial": 30.0}
+
+
+def _furniture_piece(rng: np.random.Generator, kerb: _Kerb, k: int, s: float, out: list[G]) -> None:
+    """The ``k``-th piece along the kerb: every other one a street light (staggered across the road), else a
+    tree, a planter or a guard railing by zone."""
+    zone, edge = kerb.road.zone, kerb.edge
+    p, t, n = kerb.at(s)
+    q = p + n * (edge - 0.6)
+    u = rng.random()
+    if k % 2 == (0 if kerb.side > 0 else 1):
+        _streetlight(float(q[0]), float(q[1]), _yaw(-n), out)
+    elif zone == "suburb" or u < 0.6:
+        qt = p + n * (edge + (0.8 if zone == "suburb" else -0.8))
+        _tree(rng, float(qt[0]), float(qt[1]), out, 1.1 if zone == "suburb" else 0.9)
+    elif zone == "downtown" and u < 0.8:
+        out.append(G("cylinder", (0.3, 0.5, 0), (float(q[0]), float(q[1]), 0.65), 0.0, "metal",
+                     _rgba(rng, (0.3, 0.45, 0.3), 0.1), SemanticClass.STATIC))
+    elif zone == "downtown":  # pedestrian guard railing along the curb
+        qc = p + n * (kerb.road.half_w + 0.45)
+        out.append(G("box", (3.0, 0.03, 0.5), (float(qc[0]), float(qc[1]), SIDEWALK_Z + 0.5), _yaw(t),
+                     "fence|5x1", (0.75, 0.78, 0.8, 1), SemanticClass.FENCE))
+
+
+def _furniture(rng: np.random.Generator, kerb: _Kerb, out: list[G]) -> None:
+    """Street furniture on the sidewalk's outer half, at jittered intervals of the zone's step."""
+    step = FURNITURE_STEP_M[kerb.road.zone]
+    s = kerb.s0 + rng.uniform(3, step)
+    k = 0
+    while s < kerb.s1 - 3:
+        _furniture_piece(rng, kerb, k, s, out)
+        s += step * rng.uniform(0.7, 1.3)
+        k += 1
+
+
+def _guardrail(rng: np.random.Generator, kerb: _Kerb, out: list[G]) -> None:
+    """A stretch of guardrail at the sidewalk's outer edge, if the drawn stretch is longer than 10 m."""
+    a0 = kerb.s0 + rng.uniform(5, 20)
+    a1 = min(kerb.s1 - 5, a0 + rng.uniform(30, 70))
+    if a1 - a0 > 10:
+        _strip(kerb.road, a0, a1, kerb.side * (kerb.edge - 0.25), 0.05, 0.8, 0.35, "metal|6x1", (0.8, 0.8, 0.82, 1),
+               SemanticClass.GUARDRAIL, out)
+
+
+def _curb_parking(kerb: _Kerb, parking: Parking) -> None:
+    """Slots every 6.5 m in the parking lane, cars facing the traffic of their side."""
+    s = kerb.s0 + 4
+    while s < kerb.s1 - 4:
+        p, t, n = kerb.at(s)
+        c = p + n * (kerb.road.drive_hw + PARK_W / 2)
+        parking.append((c[0], c[1], _yaw(t * kerb.side)))
+        s += 6.5
+
+
+def _junction_signs(L: Layout, r: Road, s0: float, s1: float, rng: np.random.Generator, out: list[G]) -> None:
+    """A traffic light or a sign where road ``r`` meets each of its nodes, on the right of arriving traffic."""
+    for end, node in ((0, r.a), (1, r.b)):
+        deg = len(L.node_roads[node])
+        s = s0 - 0.5 if end == 0 else s1 + 0.5
+        p, t = r.sample(s)
+        arrive = -t if end == 0 else t  # direction of traffic arriving at the node on its right lane
+        right = np.array([arrive[1], -arrive[0]])
+        q = p + right * (r.half_w + r.sidewalk_w - 0.5)
+        face = _yaw(-arrive)
+        if deg >= 3 and r.zone != "suburb" and (end + node) % 2 == 0:
+            _trafficlight(float(q[0]), float(q[1]), face, out)
+        elif rng.random() < 0.55:
+            _sign(rng, float(q[0]), float(q[1]), face, out, "sign_stop" if r.zone == "suburb" and deg >= 3 else None)
+
+
+def _frontage(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy, parking: Parking) -> None:
+    """Buildings, fences, walls, trees, lights and signs along both sides of every road.
+
+    The passes run in a fixed order per kerb (buildings, furniture, guardrail, parking, then the
+    road's junction signs) because they share the map's random stream: reordering them would move
+    everything drawn after.
+    """
+    for r in L.roads:
+        s0, s1 = L.node_hw[r.a], r.length - L.node_hw[r.b]
         for side in (-1, 1):
-            edge = r.half_w + r.sidewalk_w  # distance of the sidewalk's outer edge from the centre line
-            s = s0 + rng.uniform(0, 4)
-            while s < s1 - 6:
-                if zone == "downtown":
-                    w, d, sb, gap = rng.uniform(12, 28), rng.uniform(14, 24), rng.uniform(0.6, 1.5), rng.uniform(0.0, 1.5)
-                    h = rng.choice([rng.uniform(10, 30), rng.uniform(25, 60), rng.uniform(50, 95)], p=[0.5, 0.35, 0.15])
-                elif zone == "suburb":
-                    w, d, sb, gap = rng.uniform(9, 15), rng.uniform(8, 12), rng.uniform(6, 10), rng.uniform(6, 14)
-                    h = rng.uniform(3.5, 7.5)
-                else:
-                    w, d, sb, gap = rng.uniform(22, 55), rng.uniform(18, 40), rng.uniform(6, 14), rng.uniform(8, 20)
-                    h = rng.uniform(7, 16)
-                w = min(w, s1 - s)
-                if w < 7:
-                    break
-                p, t = r.sample(s + w / 2)
-                n = side * np.array([-t[1], t[0]])
-                c = p + n * (edge + sb + d / 2)
-                poly = _rect(c, t, w / 2, d / 2)
-                if not occ.free(poly):
-                    s += 2.0
-                    continue
-                occ.stamp_poly(_rect(c, t, w / 2 + 0.3, d / 2 + 0.3))
-                _building(rng, zone, c, t, w, d, h, out)
-                if zone == "suburb":
-                    fc = p + n * (edge + 0.8)
-                    u = rng.random()
-                    if u < 0.45:
-                        out.append(G("box", ((w + gap) / 2 - 1.5, 0.04, 0.55), (float(fc[0]), float(fc[1]), 0.55), _yaw(t),
-                                     f"fence|{max(1, round((w + gap) / 1.2))}x1", _rgba(rng, (0.9, 0.85, 0.8), 0.1), FENCE))
-                    elif u < 0.75:
-                        out.append(G("box", ((w + gap) / 2 - 1.5, 0.4, 0.6), (float(fc[0]), float(fc[1]), 0.6), _yaw(t),
-                                     f"hedge|{max(1, round(w / 2))}x1", _rgba(rng, (0.8, 1.0, 0.8), 0.1), VEGETATION))
-                    dp = p + t * (w / 2 + gap / 2) + n * (edge + 3.5)
-                    if occ.free(_rect(dp, n, 2.4, 1.1)):  # driveway slot, car nose to the street
-                        parking.append((dp[0], dp[1], _yaw(-n)))
-                    tc = c + n * (d / 2 + rng.uniform(3, 8)) + t * rng.uniform(-w / 2, w / 2)
-                    if rng.random() < 0.4:
-                        _tree(rng, float(tc[0]), float(tc[1]), out, rng.uniform(1.0, 1.5))
-                elif zone == "industrial" and rng.random() < 0.6:
-                    wc = p + n * (edge + sb * 0.5)
-                    seg = (w + gap) / 2 - 4
-                    if seg > 2:
-                        out.append(G("box", (seg, 0.15, 1.2), (float(wc[0]), float(wc[1]), 1.2), _yaw(t),
-                                     f"wall|{max(1, round(seg / 2))}x1", _rgba(rng, (0.9, 0.9, 0.88), 0.06), WALL))
-                s += w + gap
-            # street furniture on the sidewalk's outer half
-            step = {"downtown": 26.0, "suburb": 24.0, "industrial": 30.0}[zone]
-            s = s0 + rng.uniform(3, step)
-            k = 0
-            while s < s1 - 3:
-                p, t = r.sample(s)
-                n = side * np.array([-t[1], t[0]])
-                q = p + n * (edge - 0.6)
-                u = rng.random()
-                if k % 2 == (0 if side > 0 else 1):
-                    _streetlight(float(q[0]), float(q[1]), _yaw(-n), out)
-                elif zone == "suburb" or u < 0.6:
-                    qt = p + n * (edge + (0.8 if zone == "suburb" else -0.8))
-                    _tree(rng, float(qt[0]), float(qt[1]), out, 1.1 if zone == "suburb" else 0.9)
-                elif zone == "downtown" and u < 0.8:
-                    out.append(G("cylinder", (0.3, 0.5, 0), (float(q[0]), float(q[1]), 0.65), 0.0, "metal",
-                                 _rgba(rng, (0.3, 0.45, 0.3), 0.1), STATIC))
-                elif zone == "downtown":  # pedestrian guard railing along the curb
-                    qc = p + n * (r.half_w + 0.45)
-                    out.append(G("box", (3.0, 0.03, 0.5), (float(qc[0]), float(qc[1]), SIDEWALK_Z + 0.5), _yaw(t),
-                                 "fence|5x1", (0.75, 0.78, 0.8, 1), FENCE))
-                s += step * rng.uniform(0.7, 1.3)
-                k += 1
-            if zone == "industrial" and r.lanes > 1 and rng.random() < 0.5:  # guardrail along an arterial
-                a0 = s0 + rng.uniform(5, 20)
-                a1 = min(s1 - 5, a0 + rng.uniform(30, 70))
-                if a1 - a0 > 10:
-                    _strip(r, a0, a1, side * (edge - 0.25), 0.05, 0.8, 0.35, "metal|6x1", (0.8, 0.8, 0.82, 1), GUARDRAIL, out)
+            kerb = _Kerb(r, side, s0, s1)
+            _buildings(rng, kerb, out, occ, parking)
+            _furniture(rng, kerb, out)
+            if r.zone == "industrial" and r.lanes > 1 and rng.random() < 0.5:  # guardrail along an arterial
+                _guardrail(rng, kerb, out)
             if r.park:
-                s = s0 + 4
-                while s < s1 - 4:
-                    p, t = r.sample(s)
-                    n = side * np.array([-t[1], t[0]])
-                    c = p + n * (r.drive_hw + PARK_W / 2)
-                    parking.append((c[0], c[1], _yaw(t * side)))
-                    s += 6.5
-        # signs and traffic lights where the road meets a node, on the right of traffic arriving there
-        for end, node in ((0, r.a), (1, r.b)):
-            deg = len(L.node_roads[node])
-            s = s0 - 0.5 if end == 0 else s1 + 0.5
-            p, t = r.sample(s)
-            arrive = -t if end == 0 else t  # direction of traffic arriving at the node on its right lane
-            right = np.array([arrive[1], -arrive[0]])
-            q = p + right * (r.half_w + r.sidewalk_w - 0.5)
-            face = _yaw(-arrive)
-            if deg >= 3 and zone != "suburb" and (end + node) % 2 == 0:
-                _trafficlight(float(q[0]), float(q[1]), face, out)
-            elif rng.random() < 0.55:
-                _sign(rng, float(q[0]), float(q[1]), face, out, "sign_stop" if zone == "suburb" and deg >= 3 else None)
+                _curb_parking(kerb, parking)
+        _junction_signs(L, r, s0, s1, rng, out)
 
 
-def _fill(L: Layout, rng, out, occ):
+def _fill(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy) -> None:
     """Parks and lots: trees on free ground inside blocks; the river strip of town 5."""
     x0, y0, x1, y1 = L.bounds
     n_trees = {"downtown": 25, "suburb": 90, "industrial": 40}
@@ -348,10 +474,10 @@ def _fill(L: Layout, rng, out, occ):
     if L.water:
         wx0, wy0, wx1, wy1 = L.water
         out.append(G("box", ((wx1 - wx0) / 2, (wy1 - wy0) / 2, 0.05), ((wx0 + wx1) / 2, (wy0 + wy1) / 2, -0.03), 0.0,
-                     "water", (0.8, 0.9, 1.0, 1), WATER))
+                     "water", (0.8, 0.9, 1.0, 1), SemanticClass.WATER))
         for bx in (wx0 - 6, wx1 + 6):  # embankment walls and a row of trees on each bank
             out.append(G("box", (1.0, (wy1 - wy0) / 2, 0.6), (bx, (wy0 + wy1) / 2, 0.3), 0.0,
-                         f"wall|{int((wy1 - wy0) / 4)}x1", (0.85, 0.85, 0.8, 1), WALL))
+                         f"wall|{int((wy1 - wy0) / 4)}x1", (0.85, 0.85, 0.8, 1), SemanticClass.WALL))
             for y in np.arange(wy0 + 10, wy1 - 10, 25.0):
                 _tree(rng, float(bx + (8 if bx > wx1 else -8)), float(y + rng.uniform(-5, 5)), out, 1.3)
 
@@ -362,8 +488,8 @@ def town_plan(town: int, area: str) -> Plan:
     L = town_layout(town, area)
     rng = np.random.default_rng(np.random.SeedSequence([MAP_SEEDS[town], AREAS[town].index(area), 1]))
     out: list[G] = []
-    sidewalks: list = []
-    parking: list = []
+    sidewalks: Sidewalks = []
+    parking: Parking = []
     occ = _Occupancy(L.bounds)
     if L.water:
         wx0, wy0, wx1, wy1 = L.water
@@ -386,7 +512,7 @@ CAR_COLOURS = [(0.9, 0.9, 0.9), (0.15, 0.15, 0.17), (0.7, 0.1, 0.1), (0.15, 0.25
                (0.9, 0.75, 0.2), (0.2, 0.45, 0.25), (0.5, 0.3, 0.2), (0.85, 0.45, 0.15)]
 
 
-def car_geoms(rng, x=0.0, y=0.0, yaw=0.0) -> list[G]:
+def car_geoms(rng: np.random.Generator, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> list[G]:
     """A low-poly car (body, cabin, two wheel axles) centred at (x, y) on the ground, facing yaw."""
     L = rng.uniform(2.0, 2.5)
     W = rng.uniform(0.85, 0.95)
@@ -394,14 +520,14 @@ def car_geoms(rng, x=0.0, y=0.0, yaw=0.0) -> list[G]:
     colour = (*colour, 1.0)
     c, s = np.cos(yaw), np.sin(yaw)
     off = lambda dx: (x + c * dx, y + s * dx)
-    out = [G("box", (L, W, 0.35), (*off(0.0), 0.7), yaw, "carbody|1x1", colour, VEHICLE),
-           G("box", (L * 0.5, W * 0.92, 0.3), (*off(-0.2), 1.33), yaw, "carbody|1x1", colour, VEHICLE)]
+    out = [G("box", (L, W, 0.35), (*off(0.0), 0.7), yaw, "carbody|1x1", colour, SemanticClass.VEHICLE),
+           G("box", (L * 0.5, W * 0.92, 0.3), (*off(-0.2), 1.33), yaw, "carbody|1x1", colour, SemanticClass.VEHICLE)]
     for dx in (L * 0.62, -L * 0.62):
-        out.append(G("cylinder", (0.33, W + 0.02, 0), (*off(dx), 0.33), yaw, "tyre", (1, 1, 1, 1), VEHICLE, np.pi / 2))
+        out.append(G("cylinder", (0.33, W + 0.02, 0), (*off(dx), 0.33), yaw, "tyre", (1, 1, 1, 1), SemanticClass.VEHICLE, np.pi / 2))
     return out
 
 
-def parked_cars(plan: Plan, rng, fraction: float, max_cars: int = 90) -> list[G]:
+def parked_cars(plan: Plan, rng: np.random.Generator, fraction: float, max_cars: int = 90) -> list[G]:
     """Cars in a random subset of the parking slots (sequence-dependent)."""
     n = len(plan.parking)
     if n == 0:

@@ -7,27 +7,28 @@ frame of the ``ego`` body). Only the wheels touch the world (sphere wheels on th
 import mujoco
 import numpy as np
 
-__all__ = ["add_ego_car", "WHEELBASE_M", "WHEEL_RADIUS_M", "MAX_STEER_RAD", "EGO_BODY", "CAMERA_NAME"]
+from scenes.camera import CAMERA_NAME, CameraConfig
+from scenes.classes import SemanticClass
+
+__all__ = ["add_ego_car", "WHEELBASE_M", "WHEEL_RADIUS_M", "MAX_STEER_RAD", "EGO_BODY"]
 
 EGO_BODY = "ego"
-CAMERA_NAME = "ego_cam"
 WHEELBASE_M = 2.7
 TRACK_M = 1.6
 WHEEL_RADIUS_M = 0.34
 MAX_STEER_RAD = 0.6
 DRIVE_TORQUE_NM = 700.0  # per rear wheel at throttle 1
 BRAKE_KV = 260.0  # N m s / rad per wheel at brake 1 (damper)
-VEHICLE = 10
 
 
-def _geom(body, **kw):
+def _geom(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
     g = body.add_geom(**kw)
-    g.userdata = [VEHICLE]
+    g.userdata = [SemanticClass.VEHICLE]
     return g
 
 
-def add_ego_car(spec: mujoco.MjSpec, camera) -> None:
-    """Add body ``ego`` (free joint), its wheels, actuators and the camera ``ego_cam``."""
+def add_ego_car(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
+    """Add body ``ego`` (free joint), its wheels, actuators and the camera ``CAMERA_NAME``."""
     box, sph, cyl = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER
     car = spec.worldbody.add_body(name=EGO_BODY, pos=[0, 0, 0.0])
     car.add_freejoint(name="ego_free")

@@ -3,9 +3,11 @@
 import mujoco
 import numpy as np
 
+from scenes import SemanticClass
+
 
 def wall_scene(*, distance_m: float, width: int = 64, height: int = 32, hfov_deg: float = 90.0, far_m: float = 2500.0,
-               wall_class: int = 1, extra_spheres: tuple = ()) -> tuple[mujoco.MjModel, np.ndarray]:
+               wall_class: int = SemanticClass.BUILDING, extra_spheres: tuple = ()) -> tuple[mujoco.MjModel, np.ndarray]:
     """A camera at the origin looking along +x at a fronto-parallel wall ``distance_m`` away.
 
     The wall is a box spanning far more than the view, so every pixel sees it, unless

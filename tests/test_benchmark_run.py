@@ -213,3 +213,12 @@ def test_ray_address_without_ray_says_how_to_install(tmp_path, monkeypatch):
 def test_unknown_model_is_rejected(tmp_path):
     result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--models", "ramnet,foo", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "unknown model" in result.output
+
+
+def test_stage_error_is_one_line(tmp_path):
+    data = tmp_path / "d"
+    data.mkdir()
+    (data / "dataset.json").write_text("{}")  # JSON, but not an eventsim manifest
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 1 and result.exception is not None and isinstance(result.exception, SystemExit)
+    assert result.output.strip().splitlines() == [f"Error: {data / 'dataset.json'}: not an eventsim manifest (expected format 'eventsim-dataset/1')"]

@@ -7,7 +7,16 @@ import pytest
 
 from eventsim import read_events
 from eventsim.errors import FormatError
-from eventsim.formats.events_h5 import EventsReader, EventsWriter, partial_path, write_events
+from eventsim.formats.events_h5 import (
+    EVENT_FIELDS,
+    EVENTS_FORMAT,
+    EVENTS_SCHEMA,
+    EventsReader,
+    EventsWriter,
+    format_tag,
+    partial_path,
+    write_events,
+)
 
 
 def sample(n=50_000, seed=0, t0=1_000_000, span=2_000_000):
@@ -46,6 +55,27 @@ def test_round_trip_in_appends_and_dsec_layout(tmp_path):
     for k in "xytp":
         np.testing.assert_array_equal(back[k], ev[k])
     assert back["t"].dtype == np.int64
+
+
+def test_the_schema_is_what_the_writer_writes(tmp_path):
+    """EVENTS_SCHEMA is what the reader and ``eventsim validate`` check: exactly the written datasets and dtypes."""
+    path = tmp_path / "e.h5"
+    write_events(path, sample(1000), width=64, height=48, attrs={})
+    written = {}
+    with h5py.File(path, "r") as f:
+        f.visititems(lambda name, obj: written.update({name: obj.dtype}) if isinstance(obj, h5py.Dataset) else None)
+    assert written == {name: np.dtype(dtype) for name, dtype in EVENTS_SCHEMA.items()}
+    assert list(EVENTS_SCHEMA)[: len(EVENT_FIELDS)] == [f"events/{name}" for name in EVENT_FIELDS]
+
+
+def test_a_bytes_format_tag_reads_as_text(tmp_path):
+    path = tmp_path / "e.h5"
+    write_events(path, sample(1000), width=64, height=48, attrs={})
+    with h5py.File(path, "r+") as f:
+        f.attrs["format"] = np.bytes_(EVENTS_FORMAT.encode())
+    with h5py.File(path, "r") as f:
+        assert isinstance(f.attrs["format"], bytes) and format_tag(f) == EVENTS_FORMAT
+    assert len(read_events(path)["t"]) == 1000
 
 
 def test_slices_equal_a_mask_over_all_events(tmp_path):

@@ -54,6 +54,16 @@ def test_registry_names_and_errors():
     assert [s.shape[1] for s in small.init_state(1, 16, 16)] == [16, 32]
 
 
+def test_registry_name_of_a_built_model(tmp_path):
+    from ramnet.registry import model_name
+
+    assert [model_name(build_model(n, base_channels=4)) for n in ramnet.list_models()] == ramnet.list_models()
+    with pytest.raises(ValueError, match="build_model"):
+        model_name(ramnet.RecurrentUNet("ei", base_channels=4))
+    with pytest.raises(ValueError, match="build_model"):
+        ramnet.save_checkpoint(tmp_path / "ckpt.pt", ramnet.RAMNet(base_channels=4), depth_encoding=DepthEncoding())
+
+
 @pytest.mark.parametrize("size", [(256, 512), (224, 224)])
 def test_ramnet_full_size_shapes_and_range(size):
     h, w = size

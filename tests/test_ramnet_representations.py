@@ -1,4 +1,4 @@
-"""Voxel grids against a plain per-event loop; log-depth encoding."""
+"""Voxel grids (eventsim's, re-exported by ramnet) against a plain per-event loop; log-depth encoding."""
 
 import math
 
@@ -6,15 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from ramnet.representations import (
-    DepthEncoding,
-    decode_log_depth,
-    encode_log_depth,
-    events_to_voxel_grid,
-    normalize_voxel_grid,
-    voxel_grids_by_count,
-    voxel_grids_by_time,
-)
+import eventsim.voxel_grids
+import ramnet.representations
+from eventsim.voxel_grids import events_to_voxel_grid, normalize_voxel_grid, voxel_grids_by_count, voxel_grids_by_time
+from ramnet.representations import DepthEncoding, decode_log_depth, encode_log_depth
 
 H, W, B = 6, 7, 5
 
@@ -118,6 +113,13 @@ def test_voxel_grid_does_not_mutate_input_and_rejects_bad_input():
         events_to_voxel_grid(np.array([W]), np.array([0]), np.array([0]), np.array([1]), height=H, width=W)
     with pytest.raises(ValueError, match="one length"):
         events_to_voxel_grid(x, y[:-1], t, p, height=H, width=W)
+
+
+def test_ramnet_reexports_eventsims_voxel_grids():
+    """One implementation: the models' loaders and ``eventsim export`` build the same grids."""
+    for name in eventsim.voxel_grids.__all__:
+        assert getattr(ramnet.representations, name) is getattr(eventsim.voxel_grids, name), name
+        assert name in ramnet.representations.__all__, name
 
 
 def test_log_depth_values_and_inverse():

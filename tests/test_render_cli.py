@@ -1,4 +1,4 @@
-"""`eventsim render`: every bad argument stops with one clear message and writes nothing."""
+"""`eventsim render` and render_dataset: every bad argument stops with one clear message and writes nothing."""
 
 import ctypes.util
 
@@ -7,7 +7,8 @@ from click.testing import CliRunner
 
 import eventsim.gl
 from eventsim.cli import main
-from eventsim.errors import GLUnavailableError
+from eventsim.errors import ConfigError, GLUnavailableError
+from eventsim.render import RenderConfig, render_dataset
 
 
 def _run(*args):
@@ -57,3 +58,10 @@ def test_no_gl_names_the_packages(tmp_path, monkeypatch):
     res = _run("--town", "1", "--seconds", "1", "--out", str(tmp_path / "d"))
     assert res.exit_code == 2 and "libegl1" in res.output and "libosmesa6" in res.output
     assert not list((tmp_path / "d").glob("town*"))
+
+
+@pytest.mark.parametrize("sequences, first", [(0, 0), (1, -1)])
+def test_library_call_checks_what_the_options_check(tmp_path, sequences, first):
+    with pytest.raises(ConfigError, match="sequences >= 1"):
+        render_dataset(RenderConfig(), tmp_path / "d", town=1, sequences=sequences, first=first)
+    assert not (tmp_path / "d").exists()

@@ -8,16 +8,16 @@ from render_scenes import wall_scene
 
 from eventsim.errors import ConfigError
 from eventsim.render.renderer import CameraRenderer, gray_of_rgb
+from scenes import SKY_CLASS
+from scenes import SemanticClass as C
 
 pytestmark = needs_gl
-
-SKY = 13
 
 
 def _labels(model, classes, width, height, **kw):
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    with CameraRenderer(model, "cam", width, height, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY, **kw) as r:
+    with CameraRenderer(model, "cam", width, height, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS, **kw) as r:
         return r, (*r.labels(data), r.gray(data))
 
 
@@ -34,20 +34,20 @@ def test_wall_depth_is_its_distance_everywhere_including_corners(distance):
 
 
 def test_sky_and_beyond_max_depth_read_exactly_max_depth():
-    model, classes = wall_scene(distance_m=1500.0, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, 4),))
+    model, classes = wall_scene(distance_m=1500.0, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, C.PEDESTRIAN),))
     _, (_, depth, semantic, _) = _labels(model, classes, 64, 32)
-    far = depth[semantic != 4]
+    far = depth[semantic != C.PEDESTRIAN]
     assert np.all(far == np.float32(1000.0))
-    model, classes = wall_scene(distance_m=None, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, 4),))
+    model, classes = wall_scene(distance_m=None, width=64, height=32, extra_spheres=((30.0, 0.0, 0.0, 1.0, C.PEDESTRIAN),))
     _, (_, depth, semantic, _) = _labels(model, classes, 64, 32)
-    assert np.all(depth[semantic == SKY] == np.float32(1000.0))
-    assert np.all(semantic[depth < 1000.0] == 4)
+    assert np.all(depth[semantic == SKY_CLASS] == np.float32(1000.0))
+    assert np.all(semantic[depth < 1000.0] == C.PEDESTRIAN)
 
 
 @pytest.mark.parametrize("point", [(20.0, 5.0, 2.0), (15.0, -6.0, -3.0), (40.0, 0.0, 0.0)])
 def test_known_point_projects_where_the_intrinsics_say(point):
     x, y, z = point
-    model, classes = wall_scene(distance_m=None, width=256, height=128, extra_spheres=((x, y, z, 0.4, 4),))
+    model, classes = wall_scene(distance_m=None, width=256, height=128, extra_spheres=((x, y, z, 0.4, C.PEDESTRIAN),))
     r, (_, depth, semantic, _) = _labels(model, classes, 256, 128)
     k = r.intrinsics
     # camera frame of the test scene: optical axis world +x, image right = world -y, image up = world +z
@@ -67,18 +67,19 @@ def test_intrinsics_follow_hfov():
 
 
 def test_semantic_ids_of_known_objects():
-    spheres = ((20.0, 4.0, 0.0, 1.5, 10), (20.0, -4.0, 0.0, 1.5, 4), (25.0, 0.0, 3.0, 1.0, 5))
-    model, classes = wall_scene(distance_m=60.0, width=128, height=64, wall_class=1, extra_spheres=spheres)
+    spheres = ((20.0, 4.0, 0.0, 1.5, C.VEHICLE), (20.0, -4.0, 0.0, 1.5, C.PEDESTRIAN), (25.0, 0.0, 3.0, 1.0, C.POLE))
+    model, classes = wall_scene(distance_m=60.0, width=128, height=64, wall_class=C.BUILDING, extra_spheres=spheres)
     r, (_, _, semantic, _) = _labels(model, classes, 128, 64)
     k = r.intrinsics
     for x, y, z, _, cls in spheres:
         u, v = int(k.cx + k.fx * (-y / x)), int(k.cy - k.fy * (z / x))
         assert semantic[v, u] == cls
-    assert set(np.unique(semantic)) == {1, 4, 5, 10}
+    assert set(np.unique(semantic)) == {C.BUILDING, C.PEDESTRIAN, C.POLE, C.VEHICLE}
 
 
 def test_gray_equals_gray_of_label_rgb_and_culling_changes_no_pixel():
-    spheres = tuple((10.0 * np.cos(a), 10.0 * np.sin(a), 0.0, 1.0, 4) for a in np.linspace(0, 2 * np.pi, 16, endpoint=False))
+    spheres = tuple((10.0 * np.cos(a), 10.0 * np.sin(a), 0.0, 1.0, C.PEDESTRIAN)
+                    for a in np.linspace(0, 2 * np.pi, 16, endpoint=False))
     model, classes = wall_scene(distance_m=None, width=64, height=32, extra_spheres=spheres)
     r, (rgb, depth, semantic, gray) = _labels(model, classes, 64, 32, view_distance_m=None)
     np.testing.assert_array_equal(gray, gray_of_rgb(rgb))
@@ -99,9 +100,9 @@ def test_gray_equals_gray_of_label_rgb_and_culling_changes_no_pixel():
 def test_bad_arguments_say_what_to_fix():
     model, classes = wall_scene(distance_m=10.0, width=64, height=32)
     with pytest.raises(ConfigError, match="off-screen buffer"):
-        CameraRenderer(model, "cam", 4096, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)
+        CameraRenderer(model, "cam", 4096, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)
     with pytest.raises(ConfigError, match="no camera named"):
-        CameraRenderer(model, "nope", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)
+        CameraRenderer(model, "nope", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)
     model, classes = wall_scene(distance_m=10.0, width=64, height=32, far_m=500.0)
     with pytest.raises(ConfigError, match="far plane"):
-        CameraRenderer(model, "cam", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY)
+        CameraRenderer(model, "cam", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)

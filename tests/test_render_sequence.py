@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from conftest import needs_gl
 
 import eventsim
+import scenes
 from eventsim.cli import main
 from eventsim.errors import FormatError
 
@@ -52,7 +53,8 @@ def test_clocks_and_shapes(town1):
     depth = g["depth"][:]
     assert np.all((depth > 0) & (depth <= 1000.0)) and np.any(depth < 100.0)
     sem = g["semantic"][:]
-    assert np.all(depth[sem == 13] == 1000.0) and {7, 13} <= set(np.unique(sem))  # road and sky in view
+    assert np.all(depth[sem == scenes.SKY_CLASS] == 1000.0)
+    assert {scenes.SemanticClass.ROAD, scenes.SKY_CLASS} <= set(np.unique(sem))  # road and sky in view
     # the gray frame at a label time is the gray of that label's rgb
     rgb0 = g["rgb"][0].astype(np.float64)
     gray0 = rgb0 @ [0.299, 0.587, 0.114]
@@ -112,7 +114,8 @@ def test_rerun_skips_finished_and_refuses_other_settings(town1):
 def test_town5_sequences_alternate_val_and_test(tmp_path):
     _render(tmp_path, "--town", "5", "--sequences", "2")
     seqs = json.loads((tmp_path / "dataset.json").read_text())["sequences"]
-    assert seqs["town05/seq_0000"]["split"] == "val" and seqs["town05/seq_0001"]["split"] == "test"
+    splits = [seqs[f"town05/seq_{i:04d}"]["split"] for i in (0, 1)]
+    assert splits == [scenes.town_split(5, i) for i in (0, 1)] and splits[0] != splits[1]
 
 
 def test_killed_run_resumes_and_never_shows_half_a_sequence(town1, tmp_path):

@@ -1,13 +1,15 @@
 """Towns build and compile, carry valid semantic classes, and keep town 5's areas apart."""
 
 import math
+import subprocess
+import sys
 
 import mujoco
 import numpy as np
 import pytest
 
 import scenes
-from eventsim.errors import SceneError
+from scenes import SceneConfigError, SceneError, ScenesError, SemanticClass
 from scenes.layout import town_layout
 
 CAM = scenes.CameraConfig()
@@ -27,7 +29,10 @@ def models():
 def test_api_constants():
     assert scenes.TOWNS == (1, 2, 3, 5)
     assert scenes.CLASSES[13] == "sky" and scenes.SKY_CLASS == 13 and len(scenes.CLASSES) == 23
-    assert set(scenes.__all__) >= {"TOWNS", "CLASSES", "SKY_CLASS", "CameraConfig", "town_split", "build_scene", "Scene", "Driver"}
+    assert scenes.CLASSES[4] == "pedestrian" and SemanticClass.PEDESTRIAN == 4 and scenes.CLASSES[22] == "terrain"
+    assert set(scenes.__all__) >= {"TOWNS", "CLASSES", "SKY_CLASS", "CameraConfig", "town_split", "build_scene", "Scene", "Driver",
+                                   "CAMERA_NAME", "SemanticClass", "ScenesError", "SceneError", "SceneConfigError"}
+    assert all(hasattr(scenes, name) for name in scenes.__all__)
 
 
 @pytest.mark.parametrize("town,split", AREAS)
@@ -55,13 +60,13 @@ def test_town_builds_and_compiles(models, town, split):
 def test_classes_valid_and_complete(models, town, split):
     _, m = models[(town, split)]
     cls = m.geom_user[:, 0].astype(int)
-    assert set(cls) <= set(scenes.CLASSES) - {0, 13}
+    assert set(cls) <= set(scenes.CLASSES) - {SemanticClass.UNLABELED, scenes.SKY_CLASS}
     names = {scenes.CLASSES[c] for c in cls}
     assert REQUIRED <= names, REQUIRED - names
     assert names & {"fence", "wall"}
     ego = m.body("ego").id
     sub = [b for b in range(m.nbody) if b == ego or m.body_rootid[b] == ego]
-    assert (cls[np.isin(m.geom_bodyid, sub)] == 10).all()
+    assert (cls[np.isin(m.geom_bodyid, sub)] == SemanticClass.VEHICLE).all()
 
 
 @pytest.mark.parametrize("town,split", AREAS)
@@ -75,17 +80,36 @@ def test_only_ground_and_wheels_collide(models, town, split):
 def test_unknown_town_and_bad_split():
     with pytest.raises(SceneError, match="valid towns are 1, 2, 3, 5"):
         scenes.build_scene(4, seed=0, camera=CAM)
-    with pytest.raises(SceneError):
+    with pytest.raises(SceneError, match="town 1 has only the 'train' split, got split='val'"):
         scenes.build_scene(1, seed=0, camera=CAM, split="val")
-    with pytest.raises(SceneError):
+    with pytest.raises(SceneError, match="town 5 holds the 'val' and 'test' splits, got split='train'"):
         scenes.build_scene(5, seed=0, camera=CAM, split="train")
     with pytest.raises(SceneError):
         scenes.town_split(4, 0)
 
 
+def test_scenes_errors_are_its_own_and_value_errors():
+    assert issubclass(SceneError, ScenesError) and issubclass(SceneConfigError, ScenesError)
+    assert issubclass(SceneError, ValueError) and issubclass(SceneConfigError, ValueError)
+
+
+def test_scenes_imports_no_later_stage_and_no_mujoco_until_a_build():
+    # mujoco reads MUJOCO_GL once at import: eventsim.errors imports scenes.errors before any GL is chosen
+    code = ("import sys, scenes, scenes.errors; "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'eventsim', 'ramnet', 'benchmark'}), 'mujoco' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[] False"
+
+
 def test_town_split():
     assert [scenes.town_split(t, 3) for t in (1, 2, 3)] == ["train"] * 3
     assert scenes.town_split(5, 0) == "val" and scenes.town_split(5, 1) == "test" and scenes.town_split(5, 10) == "val"
+
+
+def test_split_area():
+    assert [scenes.split_area(t, None) for t in (1, 2, 3)] == [("train", "main")] * 3
+    assert scenes.split_area(1, "train") == ("train", "main")
+    assert scenes.split_area(5, None) == ("val", "val") and scenes.split_area(5, "test") == ("test", "test")
 
 
 def _static_bbox(m):
@@ -130,7 +154,7 @@ def test_map_fixed_per_town_seed_changes_dynamic_content():
 def test_camera_fovy_matches_hfov(w, h, hfov):
     cam = scenes.CameraConfig(width=w, height=h, hfov_deg=hfov)
     m = scenes.build_scene(1, seed=0, camera=cam).compile()
-    c = m.camera("ego_cam")
+    c = m.camera(scenes.CAMERA_NAME)
     expect = math.degrees(2 * math.atan(math.tan(math.radians(hfov) / 2) * h / w))
     assert m.cam_fovy[c.id] == pytest.approx(expect, abs=1e-6)
     assert np.allclose(m.cam_principal[c.id], 0) if hasattr(m, "cam_principal") else True
@@ -140,11 +164,9 @@ def test_camera_fovy_matches_hfov(w, h, hfov):
 
 
 def test_camera_config_validation():
-    from eventsim.errors import ConfigError
-
-    with pytest.raises(ConfigError):
+    with pytest.raises(SceneConfigError, match=r"CameraConfig.width must be an integer in \[8, 4096\], got 0"):
         scenes.CameraConfig(width=0)
-    with pytest.raises(ConfigError):
+    with pytest.raises(SceneConfigError, match=r"CameraConfig.hfov_deg must be in \[10, 170\] degrees"):
         scenes.CameraConfig(hfov_deg=200)
 
 

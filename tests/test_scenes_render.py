@@ -35,7 +35,7 @@ def test_ego_camera_does_not_see_ego_car(town, split):
         for k in range(4):
             for _ in range(1500):
                 drv.step()
-            r.update_scene(d, camera="ego_cam")
+            r.update_scene(d, camera=scenes.CAMERA_NAME)
             seg = r.render()
             ids = seg[..., 0][seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM]
             assert not np.isin(ids, ego_geoms).any(), "ego car visible"
@@ -45,9 +45,9 @@ def test_ego_camera_does_not_see_ego_car(town, split):
             assert 0.02 < sky < 0.7
         r.disable_segmentation_rendering()
         r.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = 1
-        r.update_scene(d, camera="ego_cam")
+        r.update_scene(d, camera=scenes.CAMERA_NAME)
         rgb = r.render()
-    assert {7, 8}.issubset(seen)
+    assert {scenes.SemanticClass.ROAD, scenes.SemanticClass.SIDEWALK}.issubset(seen)
     gray = rgb.mean(-1)
     gy, gx = np.abs(np.diff(gray, axis=0)).mean(), np.abs(np.diff(gray, axis=1)).mean()
     assert gx + gy > 2.0, "image has too little texture"

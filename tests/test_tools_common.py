@@ -7,14 +7,11 @@ import numpy as np
 from eventsim.formats.events_h5 import write_events
 from eventsim.formats.manifest import load_manifest, record_file, save_manifest, sequence_key
 from eventsim.formats.render_zarr import VEHICLE_FIELDS, RenderWriter
+from scenes import town_split
 
 W, H = 32, 16
 RATE, LABEL_RATE, PHYSICS = 500, 25, 1000
 CLASSES = {"0": "unlabeled", "1": "building", "7": "road", "10": "vehicle", "13": "sky"}
-
-
-def _split(town: int, index: int) -> str:
-    return ("val" if index % 2 == 0 else "test") if town == 5 else "train"
 
 
 def write_sequence(root: Path, town: int, index: int, *, seconds: float = 0.2, events: bool = True) -> dict:
@@ -26,7 +23,7 @@ def write_sequence(root: Path, town: int, index: int, *, seconds: float = 0.2, e
     n_vehicle = int(seconds * PHYSICS)
     key = sequence_key(town, index)
     attrs = {
-        "town": town, "sequence": index, "split": _split(town, index), "seed": int(rng.integers(1 << 31)), "master_seed": 0,
+        "town": town, "sequence": index, "split": town_split(town, index), "seed": int(rng.integers(1 << 31)), "master_seed": 0,
         "render_rate_hz": RATE, "label_rate_hz": LABEL_RATE, "physics_rate_hz": PHYSICS,
         "camera": {"width": W, "height": H, "fx": 16.0, "fy": 16.0, "cx": 16.0, "cy": 8.0, "hfov_deg": 90.0},
         "max_depth_m": 1000.0, "classes": CLASSES, "weather": "clear", "config": {"seconds": seconds},
@@ -50,7 +47,7 @@ def write_sequence(root: Path, town: int, index: int, *, seconds: float = 0.2, e
             state = {name: np.full(shape, m * 0.001, dtype) for name, (dtype, shape) in VEHICLE_FIELDS.items()}
             w.add_vehicle(m * 1000, state)
     manifest = load_manifest(root)
-    entry = {"town": town, "index": index, "split": _split(town, index), "seed": attrs["seed"], "master_seed": 0}
+    entry = {"town": town, "index": index, "split": town_split(town, index), "seed": attrs["seed"], "master_seed": 0}
     record_file(manifest, root, key, "render.zarr", entry)
     ev = None
     if events:

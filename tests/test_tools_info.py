@@ -1,11 +1,13 @@
 """`eventsim info`: the short summary and the JSON for scripts."""
 
 import json
+import shutil
 
 from click.testing import CliRunner
 
 from eventsim.cli import main
-from test_tools_common import H, W, make_dataset
+from eventsim.tools.info import dataset_info, format_info
+from test_tools_common import H, W, make_dataset, write_sequence
 
 
 def test_info_json_and_summary(tmp_path):
@@ -26,3 +28,12 @@ def test_info_json_and_summary(tmp_path):
     summary = CliRunner().invoke(main, ["info", str(root)])
     assert summary.exit_code == 0
     assert "train  2 sequences (town01: 2)" in summary.output and "town05/seq_0001 [test]" in summary.output
+
+
+def test_a_town_the_world_does_not_know_has_no_split(tmp_path):
+    root = tmp_path / "DATA"
+    write_sequence(root, 1, 0)
+    shutil.copytree(root / "town01/seq_0000", root / "town04/seq_0000")  # unlisted, and scenes has no town 4
+    info = dataset_info(root)
+    assert {s["key"]: s["split"] for s in info["sequences"]} == {"town01/seq_0000": "train", "town04/seq_0000": None}
+    assert "None   1 sequences (town04: 1)" in format_info(info)

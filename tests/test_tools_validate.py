@@ -8,7 +8,10 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from eventsim import open_render
 from eventsim.cli import main
+from eventsim.errors import FormatError
+from eventsim.formats.checks import OrderViolation, order_violation
 from eventsim.tools.validate import validate_dataset
 from test_tools_common import make_dataset
 
@@ -116,3 +119,25 @@ def test_unlisted_sequence_and_leftover_partial(data):
     problems = [str(p) for p in validate_dataset(data)]
     assert f"{data / 'town02/seq_0000'}: sequence folder is not listed in dataset.json" in problems
     assert any(p.startswith(f"{data / SEQ / 'events.h5.partial'}: leftover partial output") for p in problems), problems
+
+
+def test_validate_and_the_reader_find_the_same_order_violation(data):
+    """One check: validate reports what open_render raises, at the same index."""
+    import zarr
+
+    path = data / SEQ / "render.zarr"
+    root = zarr.open_group(path, mode="r+")
+    t = root["vehicle/t_us"][:]
+    t[7] = t[6]
+    root["vehicle/t_us"][:] = t
+    problems = [str(p) for p in validate_dataset(data, checksums=False)]
+    assert f"{path}: vehicle/t_us is not strictly increasing: 1 violation(s), first at index 7 ({t[6]} -> {t[6]})" in problems, problems
+    with pytest.raises(FormatError, match=rf"vehicle/t_us is not strictly increasing \(index 7: {t[6]} -> {t[6]}\)"):
+        open_render(path)
+
+
+def test_order_violation_indexes_the_chunk_and_does_not_wrap_unsigned():
+    assert order_violation(np.array([5, 6]), before=5) == OrderViolation(1, 0, 5, 5)
+    assert order_violation(np.array([3, 2, 4], np.uint32), strict=False) == OrderViolation(1, 1, 3, 2)  # uint32 2 - 3 is 2^32 - 1
+    assert order_violation(np.array([3, 3, 4], np.uint32), strict=False) is None
+    assert order_violation(np.array([1.0, np.nan, 2.0])).count == 2

@@ -1,84 +1,14 @@
-"""``eventsim convert [DATA]``: every sequence's render.zarr -> events.h5 (a thin shell over sequence.py)."""
+"""``eventsim convert [DATA]``: every sequence's render.zarr -> events.h5 (a thin shell over dataset.py)."""
 
-import json
-import logging
 from pathlib import Path
-from typing import Any
 
 import click
 
 from eventsim.convert.config import ConvertConfig
-from eventsim.convert.sequence import convert_sequence
-from eventsim.errors import FormatError
-from eventsim.formats.events_h5 import EVENTS_NAME, EventsReader
-from eventsim.formats.manifest import file_digest, load_manifest, record_file, save_manifest, sequence_key
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
-from eventsim.parallel import run_tasks
-from eventsim.seeds import STAGE_CONVERT, sequence_seed
+from eventsim.convert.dataset import convert_dataset
+from eventsim.formats.events_h5 import EVENTS_NAME
 
-__all__ = ["convert", "plan_conversions"]
-
-log = logging.getLogger(__name__)
-
-
-def _convert_task(progress: Any, render_path: str, events_path: str, config: dict[str, Any], seed: int, source_sha256: str) -> dict[str, Any]:
-    # Module level and plain arguments: pickled to spawn workers.
-    return convert_sequence(Path(render_path), Path(events_path), config=ConvertConfig.from_dict(config), seed=seed, progress=progress, source_sha256=source_sha256)
-
-
-def _up_to_date(events_path: Path, config: ConvertConfig, seed: int, source_sha256: str) -> bool:
-    """Whether events.h5 exists and was made from this render with these settings and seed."""
-    if not events_path.exists():
-        return False
-    try:
-        with EventsReader(events_path) as r:
-            attrs = r.attrs
-    except FormatError as exc:
-        log.warning("%s; converting again", exc)
-        return False
-    return (
-        attrs.get("source_sha256") == source_sha256
-        and attrs.get("seed") == seed
-        and attrs.get("config_json") == json.dumps(config.output_dict(), sort_keys=True)
-    )
-
-
-def record_events(manifest: dict[str, Any], data: Path, key: str) -> None:
-    """Record ``data/key/events.h5`` in the manifest, its summary read back from the file itself."""
-    events_path = data / key / EVENTS_NAME
-    root = open_render(events_path.parent / RENDER_NAME)
-    with EventsReader(events_path) as r:
-        summary = {"seed": r.attrs["seed"], "c_pos": r.attrs["contrast_threshold_pos"], "c_neg": r.attrs["contrast_threshold_neg"],
-                   "n_events": len(r)}
-    entry = {"town": int(root.attrs["town"]), "index": int(root.attrs["sequence"]), "convert": summary}
-    record_file(manifest, data, key, EVENTS_NAME, entry)
-
-
-def plan_conversions(data: Path, config: ConvertConfig, master_seed: int, overwrite: bool) -> tuple[list[dict[str, Any]], list[str], int]:
-    """The tasks to run, the sequence keys already up to date, and the frames to convert."""
-    manifest = load_manifest(data)
-    tasks, skipped, frames = [], [], 0
-    for render_path in sorted(data.glob(f"town*/seq_*/{RENDER_NAME}")):
-        root = open_render(render_path)
-        try:
-            town, index = int(root.attrs["town"]), int(root.attrs["sequence"])
-        except (KeyError, TypeError, ValueError):
-            raise FormatError(f"{render_path}: attributes 'town' and 'sequence' must be integers") from None
-        key = sequence_key(town, index)
-        if render_path.parent != data / key:
-            raise FormatError(f"{render_path}: attributes say town {town} sequence {index}, folder should be {data / key}")
-        recorded = manifest["sequences"].get(key, {}).get("files", {}).get(RENDER_NAME, {}).get("sha256")
-        digest = recorded or file_digest(render_path)["sha256"]
-        seed = sequence_seed(master_seed, town, index, stage=STAGE_CONVERT)
-        events_path = render_path.parent / EVENTS_NAME
-        if not overwrite and _up_to_date(events_path, config, seed, digest):
-            skipped.append(key)
-            continue
-        tasks.append(
-            {"render_path": str(render_path), "events_path": str(events_path), "config": config.to_dict(), "seed": seed, "source_sha256": digest}
-        )
-        frames += int(root["intensity"].shape[0])
-    return tasks, skipped, frames
+__all__ = ["convert"]
 
 
 @click.command("convert")
@@ -115,8 +45,6 @@ def convert(
     ray_address: str | None,
 ) -> None:
     """Convert every sequence of DATA that has a render.zarr and no up-to-date events.h5."""
-    if not data.is_dir():
-        raise FormatError(f"{data}: no such dataset folder (run `eventsim render --out {data}` first)")
     config = ConvertConfig(
         threshold_range=tuple(threshold_range),
         separate_polarities=separate_polarities,
@@ -128,23 +56,8 @@ def convert(
         hot_pixel_fraction=hot_pixel_fraction,
         hot_pixel_rate_hz=hot_pixel_hz,
     )
-    manifest = load_manifest(data)
-    master_seed = int(seed if seed is not None else manifest.get("master_seed", 0))
-    tasks, skipped, frames = plan_conversions(data, config, master_seed, overwrite)
-    log.info("%d sequences to convert (%d frames), %d up to date", len(tasks), frames, len(skipped))
+    summary = convert_dataset(data, config, master_seed=seed, workers=workers, overwrite=overwrite, dry_run=dry_run,
+                              ray_address=ray_address)
     if dry_run:
-        for task in tasks:
-            click.echo(task["events_path"])
-        return
-    # A run killed between a file's rename and the manifest's save leaves a finished, unlisted file.
-    unlisted = [key for key in skipped if EVENTS_NAME not in manifest["sequences"].get(key, {}).get("files", {})]
-    for key in unlisted:
-        record_events(manifest, data, key)
-    if unlisted:
-        save_manifest(data, manifest)
-    if not tasks:
-        return
-    manifest.setdefault("configs", {})["convert"] = {**config.to_dict(), "master_seed": master_seed}
-    for task, _summary in run_tasks(_convert_task, tasks, workers=workers, total_units=frames, desc="convert", ray_address=ray_address):
-        record_events(manifest, data, str(Path(task["events_path"]).parent.relative_to(data)))
-        save_manifest(data, manifest)
+        for key in summary.converted:
+            click.echo(data / key / EVENTS_NAME)

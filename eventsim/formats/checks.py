@@ -1,10 +1,44 @@
-"""Schema checks shared by the formats' readers and the stages that validate their input."""
+"""Schema checks shared by the formats' readers, the stages that validate their input, and ``eventsim validate``.
+
+A reader stops at the first problem (:func:`check_strictly_increasing` raises); ``validate``
+collects every problem and words its own report from the same finding (:func:`order_violation`).
+"""
+
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from eventsim.errors import FormatError
 
-__all__ = ["check_strictly_increasing"]
+__all__ = ["OrderViolation", "order_violation", "check_strictly_increasing"]
+
+
+@dataclass(frozen=True)
+class OrderViolation:
+    """Where a time array breaks its order: how many steps do, and the first offending element."""
+
+    count: int
+    index: int  # of the offending element in the array checked
+    previous: Any  # the value before it
+    value: Any
+
+
+def order_violation(t: np.ndarray, *, strict: bool = True, before: int | None = None) -> OrderViolation | None:
+    """The steps of ``t`` that do not increase (``strict``) or that decrease (not ``strict``); None if none.
+
+    ``before`` is the timestamp that precedes ``t`` when ``t`` is one chunk of a longer array.
+    """
+    t = np.asarray(t)
+    full = t if before is None else np.concatenate([[before], t])
+    if full.dtype.kind == "u":  # a difference of unsigned times would wrap around instead of going negative
+        full = full.astype(np.int64)
+    steps = np.diff(full)
+    bad = np.flatnonzero(~(steps > 0) if strict else ~(steps >= 0))  # negated, so that a NaN step counts as out of order
+    if not bad.size:
+        return None
+    first = int(bad[0])
+    return OrderViolation(int(bad.size), first + 1 - (before is not None), full[first], full[first + 1])
 
 
 def check_strictly_increasing(t: np.ndarray, where: str, name: str, *, before: int | None = None) -> None:
@@ -13,9 +47,6 @@ def check_strictly_increasing(t: np.ndarray, where: str, name: str, *, before: i
     ``before`` is the timestamp that precedes ``t`` when ``t`` is one chunk of a longer array;
     the index in the message is the offending element's index in ``t``.
     """
-    t = np.asarray(t)
-    full = t if before is None else np.concatenate([[before], t])
-    if full.size > 1 and not np.all(np.diff(full) > 0):
-        bad = int(np.argmin(np.diff(full) > 0))
-        index = bad + 1 - (before is not None)
-        raise FormatError(f"{where}: {name} is not strictly increasing (index {index}: {full[bad]} -> {full[bad + 1]})")
+    found = order_violation(t, before=before)
+    if found is not None:
+        raise FormatError(f"{where}: {name} is not strictly increasing (index {found.index}: {found.previous} -> {found.value})")

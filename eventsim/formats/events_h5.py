@@ -26,13 +26,28 @@ import numpy as np
 
 from eventsim.errors import FormatError
 
-__all__ = ["EVENTS_FORMAT", "EVENTS_NAME", "EventsWriter", "EventsReader", "write_events", "read_events", "partial_path"]
+__all__ = [
+    "EVENTS_FORMAT",
+    "EVENTS_NAME",
+    "EVENT_FIELDS",
+    "EVENTS_SCHEMA",
+    "EventsWriter",
+    "EventsReader",
+    "write_events",
+    "read_events",
+    "open_events_file",
+    "format_tag",
+    "partial_path",
+]
 
 log = logging.getLogger(__name__)
 
 EVENTS_FORMAT = "eventsim-events/1"
 EVENTS_NAME = "events.h5"
-_FIELDS = {"x": np.uint16, "y": np.uint16, "t": np.uint32, "p": np.uint8}
+# The layout above as data: the per-event datasets under /events, then every dataset of the file,
+# each with its dtype. The writer creates them; the reader and ``eventsim validate`` check them.
+EVENT_FIELDS = {"x": np.uint16, "y": np.uint16, "t": np.uint32, "p": np.uint8}
+EVENTS_SCHEMA = {**{f"events/{name}": dtype for name, dtype in EVENT_FIELDS.items()}, "ms_to_idx": np.uint64, "t_offset": np.int64}
 # 2^18 events per HDF5 chunk: a millisecond-scale window decompresses one or two chunks, and
 # the per-chunk overhead stays well under 1 % of the write time.
 _CHUNK_EVENTS = 1 << 18
@@ -45,6 +60,17 @@ def partial_path(path: Path) -> Path:
     """Where ``events.h5`` is written before it is complete."""
     path = Path(path)
     return path.with_name(path.name + ".partial")
+
+
+def open_events_file(path: Path) -> h5py.File:
+    """``path`` as a read-only HDF5 file, unchecked, with the Blosc filter registered (for readers that report every problem)."""
+    return h5py.File(path, "r")
+
+
+def format_tag(file: h5py.File) -> Any:
+    """The ``format`` root attribute of an open file, as str when it is text (h5py may return bytes)."""
+    fmt = file.attrs.get("format")
+    return fmt.decode() if isinstance(fmt, bytes) else fmt
 
 
 def _attr_value(name: str, value: Any) -> Any:
@@ -80,7 +106,7 @@ class EventsWriter:
         self._last_t = -1  # relative to t_offset
         self._ms: list[np.ndarray] = [np.zeros(0, np.uint64)]
         self._n_ms = 0  # entries of ms_to_idx already determined
-        self._pending: dict[str, list[np.ndarray]] = {name: [] for name in _FIELDS}
+        self._pending: dict[str, list[np.ndarray]] = {name: [] for name in EVENT_FIELDS}
         self._n_pending = 0
         self._file: h5py.File | None = None
         self._tmp.parent.mkdir(parents=True, exist_ok=True)
@@ -97,7 +123,7 @@ class EventsWriter:
             group = f.create_group("events")
             self._dsets = {
                 name: group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CHUNK_EVENTS,), **_COMPRESSION)
-                for name, dtype in _FIELDS.items()
+                for name, dtype in EVENT_FIELDS.items()
             }
             f.create_dataset("t_offset", data=np.int64(self.t_offset_us))
         except BaseException:
@@ -142,7 +168,7 @@ class EventsWriter:
         start = self._n
         block = {"x": arrays["x"], "y": arrays["y"], "t": rel, "p": arrays["p"]}
         for name, data in block.items():
-            self._pending[name].append(data.astype(_FIELDS[name]))
+            self._pending[name].append(data.astype(EVENT_FIELDS[name]))
         self._n_pending += n
         self._extend_ms(rel, start, int(rel[-1]))
         self._n = start + n
@@ -224,7 +250,7 @@ class EventsReader:
         if not self.path.is_file():
             raise FormatError(f"{self.path}: no such events.h5 (run `eventsim convert` first)")
         try:
-            self._file = h5py.File(self.path, "r")
+            self._file = open_events_file(self.path)
         except OSError as exc:
             raise FormatError(f"{self.path}: not a readable HDF5 file ({exc}); it may be truncated or foreign") from exc
         try:
@@ -235,17 +261,15 @@ class EventsReader:
 
     def _open(self) -> None:
         f = self._file
-        fmt = f.attrs.get("format")
-        if isinstance(fmt, bytes):
-            fmt = fmt.decode()
+        fmt = format_tag(f)
         if fmt != EVENTS_FORMAT:
             raise FormatError(f"{self.path}: format attribute is {fmt!r}, expected {EVENTS_FORMAT!r} (not an eventsim events file)")
-        for name, dtype in _FIELDS.items():
+        for name, dtype in EVENT_FIELDS.items():
             d = f.get(f"events/{name}")
             if not isinstance(d, h5py.Dataset) or d.dtype != dtype or d.ndim != 1:
                 raise FormatError(f"{self.path}: events/{name} is missing or not a 1-D {np.dtype(dtype)} dataset")
         n = f["events/t"].shape[0]
-        if any(f[f"events/{k}"].shape[0] != n for k in _FIELDS):
+        if any(f[f"events/{k}"].shape[0] != n for k in EVENT_FIELDS):
             raise FormatError(f"{self.path}: events/x, y, t, p differ in length")
         if "ms_to_idx" not in f or "t_offset" not in f:
             raise FormatError(f"{self.path}: ms_to_idx or t_offset is missing")

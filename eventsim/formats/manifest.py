@@ -9,10 +9,12 @@ half-written manifest.
 import hashlib
 import json
 import os
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from eventsim.errors import FormatError
+from eventsim.version import __version__
 
 __all__ = [
     "MANIFEST_NAME",
@@ -21,6 +23,7 @@ __all__ = [
     "load_manifest",
     "save_manifest",
     "record_file",
+    "record_unlisted",
     "sequence_key",
     "atomic_write_bytes",
 ]
@@ -87,8 +90,6 @@ def load_manifest(root: Path) -> dict[str, Any]:
 
 def save_manifest(root: Path, manifest: dict[str, Any]) -> None:
     """Write the manifest atomically."""
-    from eventsim import __version__
-
     manifest["generator_version"] = __version__
     atomic_write_bytes(Path(root) / MANIFEST_NAME, (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
 
@@ -102,3 +103,19 @@ def record_file(manifest: dict[str, Any], root: Path, key: str, name: str, entry
     seq = manifest["sequences"].setdefault(key, {"files": {}})
     seq.update(entry)
     seq.setdefault("files", {})[name] = file_digest(Path(root) / key / name)
+
+
+def record_unlisted(manifest: dict[str, Any], root: Path, keys: Iterable[str], name: str,
+                    entry_of: Callable[[str], dict[str, Any]]) -> list[str]:
+    """Record file ``name`` of each sequence of ``keys`` that the manifest does not list; save if any.
+
+    A run killed between a file's rename and the manifest's save leaves a finished file that the
+    manifest does not list: a rerun skips it as finished, so it is recorded here instead.
+    ``entry_of(key)`` gives the sequence's fields, read back from the file. Returns the keys recorded.
+    """
+    unlisted = [key for key in keys if name not in manifest["sequences"].get(key, {}).get("files", {})]
+    for key in unlisted:
+        record_file(manifest, root, key, name, entry_of(key))
+    if unlisted:
+        save_manifest(root, manifest)
+    return unlisted

@@ -24,6 +24,7 @@ __all__ = [
     "render_schema",
     "RenderWriter",
     "open_render",
+    "open_render_group",
     "partial_path",
 ]
 
@@ -201,11 +202,19 @@ def open_render(path: Path) -> zarr.Group:
     if not path.exists():
         raise FormatError(f"{path}: no such render.zarr (run `eventsim render` first)")
     try:
-        root = zarr.open_group(path, mode="r", zarr_format=3)
+        root = open_render_group(path)
     except Exception as exc:  # zarr raises several unrelated types for a foreign or damaged store
         raise FormatError(f"{path}: not a zarr v3 group ({exc})") from exc
     _validate(root, path)
     return root
+
+
+def open_render_group(path: Path) -> zarr.Group:
+    """``path`` as a read-only zarr group, unchecked (for readers that report every problem rather than stop).
+
+    Raises whatever zarr raises for a foreign or damaged store (several unrelated types).
+    """
+    return zarr.open_group(path, mode="r", zarr_format=3)
 
 
 def _get(root: zarr.Group, path: Path, name: str) -> zarr.Array:

@@ -1,21 +1,13 @@
-"""``eventsim render``: render sequences of one town into a dataset folder."""
+"""``eventsim render``: render sequences of one town into a dataset folder (a thin shell over dataset.py)."""
 
-import logging
-import os
-import tempfile
 from pathlib import Path
 
 import click
 
-from eventsim.errors import ConfigError, FormatError
-from eventsim.formats.manifest import load_manifest, record_file, save_manifest, sequence_key
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
-from eventsim.parallel import run_tasks
 from eventsim.render.config import RenderConfig
+from eventsim.render.dataset import render_dataset
 
-__all__ = ["render", "plan_render"]
-
-log = logging.getLogger(__name__)
+__all__ = ["render"]
 
 
 def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
@@ -24,46 +16,6 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
     except ValueError:
         raise click.BadParameter(f"expected WIDTHxHEIGHT such as 512x256, got {value!r}") from None
     return w, h
-
-
-def _check_writable(root: Path) -> None:
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=root, prefix=".write-test"):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"output folder {root} is not writable ({exc.strerror}): choose another --out") from None
-
-
-def render_entry(attrs: dict) -> dict:
-    """A sequence's manifest fields, from its render.zarr attributes."""
-    return {"town": attrs["town"], "index": attrs["sequence"], "split": attrs["split"], "seed": attrs["seed"],
-            "master_seed": attrs["master_seed"], "render_config": attrs["config"]}
-
-
-def plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int, overwrite: bool) -> list[int]:
-    """Indices that still need rendering; finished sequences with the same settings are skipped.
-
-    A finished sequence rendered with other settings is an error unless ``overwrite``: a rerun
-    never silently mixes configurations in one folder.
-    """
-    import scenes
-
-    if town not in scenes.TOWNS:
-        raise ConfigError(f"unknown town {town}: valid towns are {', '.join(map(str, scenes.TOWNS))}")
-    todo = []
-    for index in indices:
-        path = root / sequence_key(town, index) / RENDER_NAME
-        if overwrite or not path.exists():
-            todo.append(index)
-            continue
-        attrs = open_render(path).attrs
-        if attrs.get("config") != config.to_dict() or attrs.get("master_seed") != master_seed:
-            raise ConfigError(
-                f"{path} exists with other settings (seed {attrs.get('master_seed')}, config {attrs.get('config')}): "
-                "pass --overwrite to replace it, or choose another --out"
-            )
-    return todo
 
 
 @click.command()
@@ -82,44 +34,11 @@ def plan_render(root: Path, town: int, indices: range, config: RenderConfig, mas
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
-def render(town, sequences, first, seconds, lead_in, root, seed, resolution, hfov, rate, label_rate, view_distance, workers, overwrite, ray_address):
+def render(town: int, sequences: int, first: int, seconds: float, lead_in: float, root: Path, seed: int, resolution: tuple[int, int],
+           hfov: float, rate: int, label_rate: int, view_distance: float, workers: int, overwrite: bool, ray_address: str | None) -> None:
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
-    from eventsim.gl import check_gl, configure_gl
-
-    configure_gl()  # before anything imports mujoco, which reads MUJOCO_GL once
-    from eventsim.render.sequence import render_sequence
-
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
                           label_rate_hz=label_rate, view_distance_m=view_distance or None)
-    _check_writable(root)
-    manifest = load_manifest(root)
-    manifest.setdefault("master_seed", seed)
-    todo = plan_render(root, town, range(first, first + sequences), config, seed, overwrite)
-    done = [i for i in range(first, first + sequences) if i not in todo]
-    if done:
-        log.info("%d finished sequence(s) of town %d skipped (--overwrite re-renders them)", len(done), town)
-    # A run killed between a store's rename and the manifest's save leaves a finished, unlisted store.
-    unlisted = [i for i in done if RENDER_NAME not in manifest["sequences"].get(sequence_key(town, i), {}).get("files", {})]
-    for index in unlisted:
-        _record(manifest, root, town, index)
-    if unlisted:
-        save_manifest(root, manifest)
-    if not todo:
-        return
-    if ray_address is None:  # on a cluster each worker checks its own GL
-        check_gl()
-    tasks = [dict(root=str(root), town=town, index=i, master_seed=seed, config=config.to_dict()) for i in todo]
-    manifest.setdefault("configs", {})["render"] = config.to_dict()
-    for kwargs, _ in run_tasks(render_sequence, tasks, workers=min(workers, len(tasks)),
-                               total_units=config.n_frames * len(tasks), desc=f"render town {town:02d}",
-                               ray_address=ray_address):
-        # A re-rendered sequence's events were made from the old frames: drop their record.
-        manifest["sequences"].pop(sequence_key(town, kwargs["index"]), None)
-        _record(manifest, root, town, kwargs["index"])
-        save_manifest(root, manifest)
-
-
-def _record(manifest: dict, root: Path, town: int, index: int) -> None:
-    key = sequence_key(town, index)
-    record_file(manifest, root, key, RENDER_NAME, render_entry(open_render(root / key / RENDER_NAME).attrs))
+    render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
+                   overwrite=overwrite, ray_address=ray_address)

@@ -26,18 +26,16 @@ from eventsim.render.config import RenderConfig  # noqa: E402
 from eventsim.render.renderer import CameraRenderer, gray_of_rgb  # noqa: E402
 from eventsim.seeds import sequence_seed  # noqa: E402
 
-__all__ = ["render_sequence", "sequence_attrs", "EGO_CAMERA"]
+__all__ = ["render_sequence", "sequence_attrs", "fog_within_view"]
 
 log = logging.getLogger(__name__)
-
-EGO_CAMERA = "ego_cam"
 
 
 def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split: str, config: RenderConfig,
                    model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene",
                    fog: dict[str, float]) -> dict[str, Any]:
     """The group attributes of render.zarr: provenance, clocks, camera and classes."""
-    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, EGO_CAMERA)
+    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, scenes.CAMERA_NAME)
     camera = renderer.intrinsics.to_dict()
     camera.update(
         hfov_deg=config.hfov_deg,
@@ -105,7 +103,7 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     class_of_geom = model.geom_user[:, 0].astype(np.uint8)
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
-    with CameraRenderer(model, EGO_CAMERA, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m,
+    with CameraRenderer(model, scenes.CAMERA_NAME, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m,
                         class_of_geom=class_of_geom, sky_class=scenes.SKY_CLASS,
                         view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as renderer:
         attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,

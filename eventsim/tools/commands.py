@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from eventsim.voxel_grids import NUM_BINS
+
 __all__ = ["info", "validate", "export", "view"]
 
 _DATA = click.Path(exists=True, file_okay=False, path_type=Path)
@@ -43,7 +45,7 @@ def validate(data: Path, no_checksums: bool) -> None:
 @click.argument("data", type=_DATA)
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--overwrite", is_flag=True, help="Replace OUT if it exists (only once the new export is complete).")
-@click.option("--no-voxels", is_flag=True, help="Skip events/voxels (the 5-bin voxel grids RAM Net's loader reads).")
+@click.option("--no-voxels", is_flag=True, help=f"Skip events/voxels (the {NUM_BINS}-bin voxel grids RAM Net's loader reads).")
 @click.option("--split", "splits", type=click.Choice(["train", "val", "test"]), multiple=True, help="Export only this split (repeatable).")
 def export(fmt: str, data: Path, out: Path, overwrite: bool, no_voxels: bool, splits: tuple[str, ...]) -> None:
     """Export DATA to OUT in EventScape's layout: <split>/TownXX/sequence_K/{rgb,depth,semantic,events,vehicle_data}."""

@@ -9,8 +9,9 @@ from eventsim.errors import FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME
 from eventsim.formats.manifest import MANIFEST_NAME, load_manifest, sequence_key
 from eventsim.formats.render_zarr import RENDER_NAME
+from scenes import TOWNS, town_split
 
-__all__ = ["EVENTS_NAME", "SequenceRef", "find_sequences", "resolve_sequence", "split_of"]
+__all__ = ["SequenceRef", "find_sequences", "resolve_sequence"]
 
 _KEY = re.compile(r"^town(\d{2})/seq_(\d{4})$")
 
@@ -39,11 +40,11 @@ class SequenceRef:
         return self.path / EVENTS_NAME
 
 
-def split_of(town: int, index: int) -> str:
-    """Split of a sequence by the dataset rule: towns 1-3 train; town 5 even index val, odd test."""
-    if town == 5:
-        return "val" if index % 2 == 0 else "test"
-    return "train"
+def _split(town: int, index: int, entry: dict[str, Any]) -> str | None:
+    """The split the manifest records, else the world's rule; None for a town the world does not know."""
+    if "split" in entry:
+        return entry["split"]
+    return town_split(town, index) if town in TOWNS else None
 
 
 def _parse_key(key: str) -> tuple[int, int] | None:
@@ -75,7 +76,7 @@ def find_sequences(root: Path, manifest: dict[str, Any] | None = None) -> list[S
             raise FormatError(f"{root / MANIFEST_NAME}: sequence key {key!r} is not of the form townNN/seq_NNNN")
         town, index = parsed
         entry = listed.get(key, {})
-        refs.append(SequenceRef(root, key, town, index, entry.get("split", split_of(town, index)), entry))
+        refs.append(SequenceRef(root, key, town, index, _split(town, index, entry), entry))
     return refs
 
 
@@ -92,4 +93,4 @@ def resolve_sequence(path: Path) -> SequenceRef:
     town, index = parsed
     root = path.parent.parent
     entry = load_manifest(root).get("sequences", {}).get(sequence_key(town, index), {}) if (root / MANIFEST_NAME).exists() else {}
-    return SequenceRef(root, sequence_key(town, index), town, index, entry.get("split", split_of(town, index)), entry)
+    return SequenceRef(root, sequence_key(town, index), town, index, _split(town, index, entry), entry)

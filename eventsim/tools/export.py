@@ -9,7 +9,7 @@ plus the ``events/voxels`` folder that the released RAM Net loader reads (README
       semantic/data/TT_KKK_NNNN_gt_labelIds.png     8-bit gray, class id (cv2.imread(...)[:, :, 0] reads it)
       events/data/TT_KKK_NNNN_events.npz            keys x, y (uint16), t (int64 us, render clock), p (bool, True = brighter)
       events/data/boundary_timestamps.txt           "index start_seconds end_seconds" of each event window
-      events/voxels/TT_KKK_NNNN_voxel.npy           (5, H, W) float32 E2VID voxel grid of the same events (not normalised)
+      events/voxels/TT_KKK_NNNN_voxel.npy           (NUM_BINS, H, W) float32 E2VID voxel grid of the same events (not normalised)
       vehicle_data/data/vehicle_data.npz            t_us and every vehicle field at the physics rate
       */timestamps.txt                              "index seconds" per line, in every data folder
 
@@ -18,8 +18,9 @@ label_t[N])`` in microseconds, so the events of frame N end at the frame's time,
 where voxel grid, depth and image of an index share one timestamp. Frame 0's window is empty, and
 events after the last label time belong to no frame and are not exported.
 
-The voxel grids are RAM Net's (``ramnet.representations``), unnormalised: the released loader
-normalises the non-zero entries when it reads them (``normalize: true``).
+The voxel grids are those RAM Net's loaders build (:mod:`eventsim.voxel_grids`, re-exported by
+``ramnet.representations``), unnormalised: the released loader normalises the non-zero entries
+when it reads them (``normalize: true``).
 
 Everything is written into ``OUT.partial`` and renamed to ``OUT`` at the end; an existing ``OUT``
 is replaced only with ``overwrite``.
@@ -38,12 +39,12 @@ from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EventsReader
 from eventsim.formats.render_zarr import VEHICLE_FIELDS, open_render
 from eventsim.tools.dataset import SequenceRef, find_sequences
+from eventsim.voxel_grids import NUM_BINS, voxel_grids_by_time
 
-__all__ = ["export_eventscape", "export_sequence", "eventscape_folder", "frame_prefix", "VOXEL_BINS"]
+__all__ = ["export_eventscape", "export_sequence", "eventscape_folder", "frame_prefix"]
 
 log = logging.getLogger(__name__)
 
-VOXEL_BINS = 5
 _BLOCK = 25  # label frames read at once
 
 
@@ -69,8 +70,6 @@ def _imwrite(path: Path, image: np.ndarray) -> None:
 
 def export_sequence(ref: SequenceRef, out_root: Path, *, voxels: bool = True) -> dict[str, Any]:
     """Export one sequence under ``out_root``; returns counts (frames, events exported)."""
-    from ramnet.representations import voxel_grids_by_time
-
     root = open_render(ref.render_path)
     if not ref.events_path.exists():
         raise FormatError(f"{ref.events_path}: missing; run `eventsim convert {ref.root}` before exporting")
@@ -107,7 +106,7 @@ def export_sequence(ref: SequenceRef, out_root: Path, *, voxels: bool = True) ->
                 np.savez(dirs["events"] / f"{prefix}_events.npz", x=ev["x"], y=ev["y"], t=ev["t"], p=ev["p"].astype(bool))
                 if voxels:
                     grid = voxel_grids_by_time(ev["x"], ev["y"], ev["t"], ev["p"], np.array([starts[k], label_t[k]]),
-                                               height=height, width=width, num_bins=VOXEL_BINS, normalize=False)[0]
+                                               height=height, width=width, num_bins=NUM_BINS, normalize=False)[0]
                     np.save(dirs["voxels"] / f"{prefix}_voxel.npy", grid)
     veh = {"t_us": root["vehicle/t_us"][:]}
     veh.update({name: root[f"vehicle/{name}"][:] for name in VEHICLE_FIELDS})

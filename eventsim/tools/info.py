@@ -136,13 +136,14 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
 def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
     """The short human summary: one line per split, then one per sequence."""
     lines = [f"dataset {info['root']}"]
-    for split in ("train", "val", "test", *sorted(set(info["splits"]) - {"train", "val", "test"})):
+    # str: a sequence of a town the world does not know has no split (None)
+    for split in ("train", "val", "test", *sorted(set(info["splits"]) - {"train", "val", "test"}, key=str)):
         tot = info["splits"].get(split)
         if not tot:
             continue
         towns = ", ".join(f"town{t:02d}: {n}" for t, n in sorted(tot["towns"].items()))
         lines.append(
-            f"{split:5s}  {tot['sequences']} sequences ({towns}), {tot['duration_s']:.1f} s, {tot['frames']} frames, "
+            f"{str(split):5s}  {tot['sequences']} sequences ({towns}), {tot['duration_s']:.1f} s, {tot['frames']} frames, "
             f"{tot['labels']} labels, {_fmt_events(tot['events'], tot['event_rate_hz'])}"
         )
     for s in info["sequences"]:

@@ -20,10 +20,11 @@ from typing import Any
 import numpy as np
 
 from eventsim.errors import FormatError
-from eventsim.formats.events_h5 import EVENTS_FORMAT
+from eventsim.formats.checks import order_violation
+from eventsim.formats.events_h5 import EVENT_FIELDS, EVENTS_FORMAT, EVENTS_NAME, EVENTS_SCHEMA, format_tag, open_events_file
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
-from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, render_schema
-from eventsim.tools.dataset import EVENTS_NAME, SequenceRef, find_sequences
+from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, open_render_group, render_schema
+from eventsim.tools.dataset import SequenceRef, find_sequences
 
 __all__ = ["Problem", "validate_dataset", "validate_render", "validate_events"]
 
@@ -58,28 +59,22 @@ def _blocks(arr: Any, block: int):
 # --- render.zarr
 
 
-def _increasing(rep: _Report, path: Path, name: str, t: np.ndarray, strict: bool = True) -> bool:
-    d = np.diff(t.astype(np.int64))
-    bad = np.flatnonzero(d <= 0 if strict else d < 0)
-    if bad.size:
-        i = int(bad[0])
+def _increasing(rep: _Report, path: Path, name: str, t: np.ndarray, strict: bool = True) -> None:
+    found = order_violation(t, strict=strict)
+    if found is not None:
         what = "strictly increasing" if strict else "sorted (non-decreasing)"
-        rep.add(path, f"{name} is not {what}: {bad.size} violation(s), first at index {i + 1} ({t[i]} -> {t[i + 1]})")
-        return False
-    return True
+        rep.add(path, f"{name} is not {what}: {found.count} violation(s), first at index {found.index} ({found.previous} -> {found.value})")
 
 
-def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Problem], dict[str, Any] | None]:
-    """Problems of one ``render.zarr``, and the facts the events check needs (None if unreadable)."""
+def _open_arrays(rep: _Report, path: Path) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The group's attributes and whichever of the schema's arrays open; None if the group does not."""
     import zarr
 
-    rep = rep if rep is not None else _Report()
-    path = Path(path)
     try:
-        root = zarr.open_group(path, mode="r", zarr_format=3)
+        root = open_render_group(path)
     except Exception as exc:  # zarr raises several unrelated types for a damaged store
         rep.add(path, f"not a readable zarr v3 group ({exc})")
-        return rep.problems, None
+        return None
     attrs = dict(root.attrs)
     if attrs.get("format") != RENDER_FORMAT:
         rep.add(path, f"format attribute is {attrs.get('format')!r}, expected {RENDER_FORMAT!r}")
@@ -97,24 +92,30 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
             rep.add(path, f"{name!r} is not an array")
             continue
         arrays[name] = arr
-    # sizes from whichever arrays are there, then every array against them
-    dims = {"T": None, "N": None, "M": None, "H": None, "W": None}
-    if "intensity" in arrays and arrays["intensity"].ndim == 3:
-        dims["T"], dims["H"], dims["W"] = arrays["intensity"].shape
-    cam = attrs.get("camera", {})
-    dims["H"] = dims["H"] if dims["H"] is not None else cam.get("height")
-    dims["W"] = dims["W"] if dims["W"] is not None else cam.get("width")
-    for key, name in (("T", "t_us"), ("N", "label_t_us"), ("M", "vehicle/t_us")):
-        if dims[key] is None and name in arrays:
-            dims[key] = arrays[name].shape[0]
-    if "label_t_us" in arrays:
-        dims["N"] = arrays["label_t_us"].shape[0]
-    if "vehicle/t_us" in arrays:
-        dims["M"] = arrays["vehicle/t_us"].shape[0]
-    if cam and (cam.get("width"), cam.get("height")) != (dims["W"], dims["H"]):
-        rep.add(path, f"camera attribute says {cam.get('width')}x{cam.get('height')} but intensity is {dims['W']}x{dims['H']}")
+    return attrs, arrays
+
+
+def _sizes(arrays: dict[str, Any], camera: dict[str, Any]) -> dict[str, int | None]:
+    """The schema's sizes T, N, M, H, W from whichever arrays are there (H, W from the camera without intensity).
+
+    Every array is then checked against them, so one damaged array is reported once, not as a
+    mismatch of all the others.
+    """
+    def length(name: str) -> int | None:
+        return arrays[name].shape[0] if name in arrays else None
+
+    intensity = arrays.get("intensity")
+    if intensity is not None and intensity.ndim == 3:
+        n_frames, height, width = intensity.shape
+    else:
+        n_frames, height, width = length("t_us"), camera.get("height"), camera.get("width")
+    return {"T": n_frames, "N": length("label_t_us"), "M": length("vehicle/t_us"), "H": height, "W": width}
+
+
+def _check_layout(rep: _Report, path: Path, arrays: dict[str, Any], sizes: dict[str, int | None]) -> dict[str, Any]:
+    """The arrays whose dtype (and shape, where the sizes are known) match the schema."""
     good: dict[str, Any] = {}
-    shapes = render_schema(*(dims[k] for k in "TNMHW")) if None not in dims.values() else {}
+    shapes = render_schema(*(sizes[k] for k in "TNMHW")) if None not in sizes.values() else {}
     for name, (dtype, _) in render_schema(0, 0, 0, 0, 0).items():
         arr = arrays.get(name)
         if arr is None:
@@ -130,35 +131,56 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
                 ok = False
         if ok:
             good[name] = arr
-    # content: decode every chunk once, checking values on the way
+    return good
+
+
+def _check_depth(rep: _Report, path: Path, depth: Any, max_depth: float) -> None:
+    for i, d in enumerate(_blocks(depth, _BLOCK)):
+        bad = ~np.isfinite(d) | (d <= 0) | (d > max_depth)
+        if bad.any():
+            frame = i * _BLOCK + int(np.argmax(bad.reshape(len(d), -1).any(axis=1)))
+            rep.add(path, f"depth has {int(bad.sum())} value(s) that are NaN, infinite, <= 0 or > max_depth_m {max_depth} (first in label {frame})")
+            return
+
+
+def _check_classes(rep: _Report, path: Path, semantic: Any, classes: set[int]) -> None:
+    seen = np.zeros(256, bool)
+    for s in _blocks(semantic, _BLOCK):
+        seen[np.unique(s)] = True
+    unknown = sorted(set(np.flatnonzero(seen).tolist()) - classes) if classes else []
+    if unknown:
+        rep.add(path, f"semantic has class id(s) {unknown} not in the classes attribute")
+
+
+def _read_finite(rep: _Report, path: Path, name: str, arr: Any) -> np.ndarray:
+    values = arr[:]
+    if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
+        rep.add(path, f"{name} has NaN or infinite values")
+    return values
+
+
+def _check_content(rep: _Report, path: Path, good: dict[str, Any], attrs: dict[str, Any]) -> dict[str, np.ndarray]:
+    """Decode every chunk of the good arrays once, checking values on the way; returns the 1-D and 2-D arrays read whole."""
     values: dict[str, np.ndarray] = {}
     max_depth = float(attrs.get("max_depth_m", 1000.0))
     classes = {int(k) for k in attrs.get("classes", {})}
     for name, arr in good.items():
         try:
             if name == "depth":
-                for i, d in enumerate(_blocks(arr, _BLOCK)):
-                    bad = ~np.isfinite(d) | (d <= 0) | (d > max_depth)
-                    if bad.any():
-                        frame = i * _BLOCK + int(np.argmax(bad.reshape(len(d), -1).any(axis=1)))
-                        rep.add(path, f"depth has {int(bad.sum())} value(s) that are NaN, infinite, <= 0 or > max_depth_m {max_depth} (first in label {frame})")
-                        break
+                _check_depth(rep, path, arr, max_depth)
             elif name == "semantic":
-                seen = np.zeros(256, bool)
-                for s in _blocks(arr, _BLOCK):
-                    seen[np.unique(s)] = True
-                unknown = sorted(set(np.flatnonzero(seen).tolist()) - classes) if classes else []
-                if unknown:
-                    rep.add(path, f"semantic has class id(s) {unknown} not in the classes attribute")
+                _check_classes(rep, path, arr, classes)
             elif arr.ndim >= 3:
                 for _ in _blocks(arr, _BLOCK):
                     pass
             else:
-                values[name] = arr[:]
-                if values[name].dtype.kind == "f" and not np.all(np.isfinite(values[name])):
-                    rep.add(path, f"{name} has NaN or infinite values")
+                values[name] = _read_finite(rep, path, name, arr)
         except Exception as exc:  # a damaged chunk: zarr/numcodecs raise codec-specific errors
             rep.add(path, f"{name} cannot be decoded ({type(exc).__name__}: {exc})")
+    return values
+
+
+def _check_clocks(rep: _Report, path: Path, values: dict[str, np.ndarray]) -> None:
     for name in ("t_us", "label_t_us", "vehicle/t_us"):
         if name in values:
             _increasing(rep, path, name, values[name])
@@ -167,51 +189,71 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
         missing = ~np.isin(lt, t)
         if missing.any():
             rep.add(path, f"{int(missing.sum())} label time(s) are not frame times in t_us (first: label_t_us {int(lt[missing][0])})")
+
+
+def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Problem], dict[str, Any] | None]:
+    """Problems of one ``render.zarr``, and the facts the events check needs (None if unreadable)."""
+    rep = rep if rep is not None else _Report()
+    path = Path(path)
+    opened = _open_arrays(rep, path)
+    if opened is None:
+        return rep.problems, None
+    attrs, arrays = opened
+    cam = attrs.get("camera", {})
+    sizes = _sizes(arrays, cam)
+    if cam and (cam.get("width"), cam.get("height")) != (sizes["W"], sizes["H"]):
+        rep.add(path, f"camera attribute says {cam.get('width')}x{cam.get('height')} but intensity is {sizes['W']}x{sizes['H']}")
+    values = _check_content(rep, path, _check_layout(rep, path, arrays, sizes), attrs)
+    _check_clocks(rep, path, values)
     facts = None
-    if "t_us" in values and dims["W"] is not None:
-        facts = {"t_us": values["t_us"], "width": dims["W"], "height": dims["H"]}
+    if "t_us" in values and sizes["W"] is not None:
+        facts = {"t_us": values["t_us"], "width": sizes["W"], "height": sizes["H"]}
     return rep.problems, facts
 
 
 # --- events.h5
 
-_EVENT_DTYPES = {"events/x": np.uint16, "events/y": np.uint16, "events/t": np.uint32, "events/p": np.uint8}
+_EVENT_DATASETS = tuple(f"events/{name}" for name in EVENT_FIELDS)  # one entry per event, so of one length
+
+
+def _present_datasets(rep: _Report, path: Path, f: Any) -> dict[str, Any]:
+    """The schema's datasets that are there with their dtype."""
+    import h5py
+
+    present = {}
+    for name, dtype in EVENTS_SCHEMA.items():
+        if name not in f:
+            rep.add(path, f"dataset {name!r} is missing")
+            continue
+        ds = f[name]
+        if not isinstance(ds, h5py.Dataset):
+            rep.add(path, f"{name!r} is not a dataset")
+            continue
+        if ds.dtype != np.dtype(dtype):
+            rep.add(path, f"{name} has dtype {ds.dtype}, expected {np.dtype(dtype)}")
+            continue
+        present[name] = ds
+    return present
 
 
 def validate_events(path: Path, render_facts: dict[str, Any] | None = None, rep: _Report | None = None) -> list[Problem]:
     """Problems of one ``events.h5`` (DSEC layout), optionally against its render's clock and size."""
-    import h5py
-    import hdf5plugin  # noqa: F401  (registers the Blosc filter)
-
     rep = rep if rep is not None else _Report()
     path = Path(path)
     try:
-        f = h5py.File(path, "r")
+        f = open_events_file(path)
     except Exception as exc:
         rep.add(path, f"not a readable HDF5 file ({exc})")
         return rep.problems
     with f:
-        present = {}
-        for name, dtype in {**_EVENT_DTYPES, "ms_to_idx": np.uint64, "t_offset": np.int64}.items():
-            if name not in f:
-                rep.add(path, f"dataset {name!r} is missing")
-                continue
-            ds = f[name]
-            if not isinstance(ds, h5py.Dataset):
-                rep.add(path, f"{name!r} is not a dataset")
-                continue
-            if ds.dtype != np.dtype(dtype):
-                rep.add(path, f"{name} has dtype {ds.dtype}, expected {np.dtype(dtype)}")
-                continue
-            present[name] = ds
-        lengths = {n: present[n].shape[0] for n in _EVENT_DTYPES if n in present and present[n].ndim == 1}
-        for n in _EVENT_DTYPES:
+        present = _present_datasets(rep, path, f)
+        lengths = {n: present[n].shape[0] for n in _EVENT_DATASETS if n in present and present[n].ndim == 1}
+        for n in _EVENT_DATASETS:
             if n in present and present[n].ndim != 1:
                 rep.add(path, f"{n} must be 1-D, has shape {present[n].shape}")
         if len(set(lengths.values())) > 1:
             rep.add(path, "events/x, y, t, p differ in length: " + ", ".join(f"{n} {k}" for n, k in lengths.items()))
-        fmt = f.attrs.get("format")
-        fmt = fmt.decode() if isinstance(fmt, bytes) else fmt
+        fmt = format_tag(f)
         if fmt != EVENTS_FORMAT:
             rep.add(path, f"format attribute is {fmt!r}, expected {EVENTS_FORMAT!r}")
         width = _attr_int(f.attrs, "width")
@@ -240,7 +282,17 @@ def _attr_int(attrs: Any, name: str) -> int | None:
         return None
 
 
-def _check_event_values(rep, path, present, lengths, width, height, t_offset, render_facts) -> None:
+def _check_event_values(
+    rep: _Report,
+    path: Path,
+    present: dict[str, Any],
+    lengths: dict[str, int],
+    width: int | None,
+    height: int | None,
+    t_offset: int,
+    render_facts: dict[str, Any] | None,
+) -> None:
+    """Order, bounds and ``ms_to_idx`` of the events, and their span against the render's clock."""
     n = min(lengths.values()) if lengths else 0
     t_all = None
     if "events/t" in present and present["events/t"].ndim == 1:

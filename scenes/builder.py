@@ -1,0 +1,258 @@
+"""The scene builder: one sequence's world as an MjSpec, with the plan its driver follows.
+
+Geoms are added in a fixed order (ground, the town's static plan, parked cars, traffic bodies,
+pedestrian bodies, the ego car) and every random draw comes from its own stream of the sequence
+seed (weather, route, traffic, pedestrians, parked cars), so a world is a pure function of
+(town, split, seed, camera).
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from scenes.camera import CAMERA_NAME, CameraConfig
+from scenes.classes import CLASSES, SemanticClass
+from scenes.config import FIRST_STOP_AFTER_M, N_PEDS, N_TRAFFIC, PARKED_FRACTION, TOWN_STYLES, split_area
+from scenes.driver import Driver, DriverPlan, Route, make_route, speed_profile
+from scenes.layout import AREAS, MAP_SEEDS, Layout, town_layout
+from scenes.textures import png
+from scenes.town import G, Plan, car_geoms, material_spec, parked_cars, town_plan
+from scenes.vehicle import EGO_BODY, add_ego_car
+from scenes.weather import draw_weather
+
+__all__ = ["Scene", "build_scene", "EXTENT_M"]
+
+# MuJoCo's unit of visual distance (stat.extent): fog and clip planes are written in it.
+EXTENT_M = 100.0
+
+
+@dataclass
+class Scene:
+    """A built world, not yet simulated: the MjSpec, the drawn weather, and JSON-able metadata."""
+
+    spec: mujoco.MjSpec
+    weather: dict
+    meta: dict
+    _plan: DriverPlan = field(repr=False)
+    _layout: Layout = field(repr=False)
+
+    def compile(self) -> mujoco.MjModel:
+        """The compiled model; the spec stays editable, so this may be called again."""
+        return self.spec.compile()
+
+    def make_driver(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator) -> Driver:
+        """The controller of this scene's ego car and traffic; ``rng`` jitters the controller's tuning."""
+        return Driver(model, data, self._plan, self._layout, rng)
+
+
+# --- spec assembly --------------------------------------------------------------------------------
+
+def _quat(yaw: float, roll: float = 0.0) -> list:
+    cy, sy, cr, sr = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(roll / 2), math.sin(roll / 2)
+    return [cy * cr, cy * sr, sy * sr, sy * cr]  # qz(yaw) * qx(roll)
+
+
+_KIND = {"box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+         "ellipsoid": mujoco.mjtGeom.mjGEOM_ELLIPSOID, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE}
+
+
+class _Materials:
+    """Adds each material (and its texture) to the spec the first time a geom asks for it; returns its name."""
+
+    def __init__(self, spec: mujoco.MjSpec) -> None:
+        self.spec, self.mats, self.texs = spec, set(), set()
+
+    def __call__(self, mat: str) -> str:
+        name = "m:" + mat
+        if mat not in self.mats:
+            tex, uniform, rep, emission = material_spec(mat)
+            if tex not in self.texs:
+                self.spec.assets[f"{tex}.png"] = png(tex)
+                self.spec.add_texture(name=tex, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{tex}.png")
+                self.texs.add(tex)
+            m = self.spec.add_material(name=name, texuniform=uniform, texrepeat=list(rep), specular=0.05, shininess=0.1,
+                                       emission=emission)
+            m.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex
+            self.mats.add(mat)
+        return name
+
+
+def _add(body: mujoco.MjsBody, g: G, mats: _Materials, pos: list | None = None) -> None:
+    """Add a visual-only geom (no contact) with its class in the user data."""
+    geom = body.add_geom(type=_KIND[g.kind], size=list(g.size), pos=list(pos if pos is not None else g.pos),
+                         quat=_quat(g.yaw, g.roll), material=mats(g.mat), rgba=list(g.rgba), contype=0, conaffinity=0)
+    geom.userdata = [g.cls]
+
+
+def _visual(spec: mujoco.MjSpec, camera: CameraConfig, w: dict) -> None:
+    """Off-screen buffer, clip planes, fog, sky and the two lights of weather ``w``."""
+    v = spec.visual
+    v.global_.offwidth = max(camera.width, 640)
+    v.global_.offheight = max(camera.height, 480)
+    v.quality.offsamples = 0
+    v.quality.numquads = 1
+    v.quality.numslices = 12
+    v.quality.numstacks = 6
+    v.quality.shadowsize = 1024
+    v.headlight.active = 0
+    spec.stat.extent = EXTENT_M
+    spec.stat.center = [0.0, 0.0, 0.0]
+    v.map.znear = 0.1 / EXTENT_M
+    v.map.zfar = 2500.0 / EXTENT_M
+    v.map.fogstart = w["fog_start_m"] / EXTENT_M
+    v.map.fogend = w["fog_end_m"] / EXTENT_M
+    v.map.haze = w["haze"]
+    v.rgba.fog = [*w["fog_rgb"], 1.0]
+    v.rgba.haze = [*w["sky_horizon"], 1.0]
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=list(w["sky_zenith"]), rgb2=list(w["sky_horizon"]), width=256, height=1536)
+    spec.worldbody.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=w["sun_dir"], pos=[0, 0, 500],
+                             castshadow=False, diffuse=w["sun_diffuse"], ambient=[0, 0, 0], specular=[0.15] * 3)
+    spec.worldbody.add_light(name="fill", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=[0.3, 0.2, -1.0], pos=[0, 0, 500],
+                             castshadow=False, diffuse=w["fill_diffuse"], ambient=w["ambient"], specular=[0, 0, 0])
+
+
+# --- what moves: the ego route, traffic, pedestrians ---------------------------------------------------
+
+def _ego_plan(L: Layout, rng: np.random.Generator) -> tuple[Route, np.ndarray, list[float], list[float]]:
+    """The ego route, its speed profile, and where (arc length) and how long (s) it stops."""
+    ego, _ = make_route(L, rng, 4000.0, first_turns=1)
+    n_legs = len(ego.node_s) + 1
+    cruise = rng.uniform(5.0, 15.0, n_legs)
+    profile = speed_profile(ego, cruise)
+    stops, dwell = [], []
+    for s in ego.node_s:
+        first = not stops and s > FIRST_STOP_AFTER_M
+        if first or (stops and rng.random() < 0.3):
+            stops.append(s - 1.0)
+            dwell.append(rng.uniform(1.5, 4.0))
+    return ego, profile, stops, dwell
+
+
+def _traffic(L: Layout, rng: np.random.Generator, start: np.ndarray) -> list[tuple[Route, np.ndarray, float]]:
+    """Routes of the other cars, starting clear of the ego car's start and of each other."""
+    traffic: list[tuple[Route, np.ndarray, float]] = []
+    tries = 0
+    while len(traffic) < N_TRAFFIC[L.town] and tries < 200:
+        tries += 1
+        route, _ = make_route(L, rng, 1500.0)
+        if np.linalg.norm(route.xy[0] - start) < 40.0 or any(np.linalg.norm(route.xy[0] - t[0].xy[0]) < 15.0 for t in traffic):
+            continue
+        prof = speed_profile(route, rng.uniform(6.0, 11.0, len(route.node_s) + 1), v_max=11.0)
+        traffic.append((route, prof, 0.0))
+    return traffic
+
+
+def _pedestrians(town: int, plan: Plan, rng: np.random.Generator) -> np.ndarray:
+    """(P, 7) walks along the sidewalks: x0, y0, x1, y1, speed, phase, lateral offset."""
+    peds = []
+    sw = plan.sidewalks
+    for _ in range(N_PEDS[town]):
+        a, b = sw[int(rng.integers(len(sw)))]
+        seg = np.linalg.norm(b - a)
+        f0 = rng.uniform(0, max(0.0, 1 - 40 / max(seg, 1e-6)))
+        f1 = min(1.0, f0 + rng.uniform(15, 40) / max(seg, 1e-6))
+        p0, p1 = a + f0 * (b - a), a + f1 * (b - a)
+        peds.append([*p0, *p1, rng.uniform(0.9, 1.6), rng.uniform(0, 2), rng.uniform(-0.6, 0.6)])
+    return np.asarray(peds, float).reshape(-1, 7)
+
+
+def _driver_plan(L: Layout, plan: Plan, rng_route: np.random.Generator, rng_traffic: np.random.Generator,
+                 rng_peds: np.random.Generator) -> DriverPlan:
+    """Everything the driver moves; each part draws from its own stream, so adding to one keeps the others."""
+    ego, profile, stops, dwell = _ego_plan(L, rng_route)
+    traffic = _traffic(L, rng_traffic, ego.xy[0])
+    peds = _pedestrians(L.town, plan, rng_peds)
+    return DriverPlan(ego, profile, np.asarray(stops), np.asarray(dwell), traffic, peds)
+
+
+# --- the world ------------------------------------------------------------------------------------------
+
+def _new_spec(town: int, area: str, camera: CameraConfig, weather: dict) -> mujoco.MjSpec:
+    """An empty world: the model name, physics options and the look of ``weather``."""
+    spec = mujoco.MjSpec()
+    spec.modelname = f"town{town:02d}_{area}"
+    spec.compiler.degree = False
+    spec.nuser_geom = 1
+    spec.option.timestep = 0.001
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    _visual(spec, camera, weather)
+    return spec
+
+
+def _add_ground(spec: mujoco.MjSpec, L: Layout, mats: _Materials) -> None:
+    """The ground plane, the one world geom the wheels touch."""
+    ground_cls = SemanticClass.TERRAIN if L.ground == "grass" else SemanticClass.GROUND
+    ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], material=mats(L.ground),
+                                     contype=1, conaffinity=1, friction=[1.0, 0.005, 0.0001])
+    ground.userdata = [ground_cls]
+
+
+def _add_movers(spec: mujoco.MjSpec, dplan: DriverPlan, mats: _Materials, rng_traffic: np.random.Generator,
+                rng_peds: np.random.Generator) -> None:
+    """A mocap body per traffic car and pedestrian, parked below ground until the driver moves it."""
+    for i, _ in enumerate(dplan.traffic):
+        body = spec.worldbody.add_body(name=f"traffic_{i}", mocap=True, pos=[0, 0, -50])
+        for g in car_geoms(rng_traffic):
+            _add(body, g, mats)
+    for i in range(len(dplan.peds)):
+        body = spec.worldbody.add_body(name=f"ped_{i}", mocap=True, pos=[0, 0, -50])
+        shirt = (*rng_peds.uniform(0.2, 1.0, 3), 1.0)
+        _add(body, G("capsule", (0.19, 0.5, 0), (0, 0, 0.0), 0.0, "person", shirt, SemanticClass.PEDESTRIAN), mats, pos=[0, 0, 0.75])
+        skin = (*np.array([0.95, 0.75, 0.6]) * rng_peds.uniform(0.5, 1.0), 1.0)
+        _add(body, G("sphere", (0.12, 0, 0), (0, 0, 0), 0.0, "person", skin, SemanticClass.PEDESTRIAN), mats, pos=[0, 0, 1.55])
+
+
+def _static_classes(plan: Plan) -> dict[str, int]:
+    """How many static geoms of each class name the plan holds, in order of first appearance."""
+    classes: dict[str, int] = {}
+    for g in plan.geoms:
+        classes[CLASSES[g.cls]] = classes.get(CLASSES[g.cls], 0) + 1
+    return classes
+
+
+def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None = None) -> Scene:
+    """Build the world of one sequence (see the module docstring). Raises SceneError for a bad town/split."""
+    split, area = split_area(town, split)
+    L = town_layout(town, area)
+    plan = town_plan(town, area)
+    ss = np.random.SeedSequence([int(seed) & ((1 << 63) - 1), town])
+    r_weather, r_route, r_traffic, r_peds, r_parked = (np.random.default_rng(s) for s in ss.spawn(5))
+    weather = draw_weather(r_weather)
+
+    spec = _new_spec(town, area, camera, weather)
+    mats = _Materials(spec)
+    _add_ground(spec, L, mats)
+    for g in plan.geoms:
+        _add(spec.worldbody, g, mats)
+    parked = parked_cars(plan, r_parked, PARKED_FRACTION[town])
+    for g in parked:
+        _add(spec.worldbody, g, mats)
+    dplan = _driver_plan(L, plan, r_route, r_traffic, r_peds)
+    _add_movers(spec, dplan, mats, r_traffic, r_peds)
+    add_ego_car(spec, camera)
+
+    meta = {
+        "town": town,
+        "style": TOWN_STYLES[town],
+        "area": area,
+        "split": split,
+        "map_seed": MAP_SEEDS[town],
+        "seed": int(seed),
+        "geoms_static": 1 + len(plan.geoms),  # the ground and the plan
+        "geoms_parked_cars": len(parked),
+        "static_classes": _static_classes(plan),
+        "n_traffic": len(dplan.traffic),
+        "n_pedestrians": len(dplan.peds),
+        "n_stops_planned": len(dplan.stops),
+        "route_length_m": float(dplan.ego.length),
+        "static_bbox_m": list(plan.bbox),
+        "camera": camera.to_dict(),
+        "ego_body": EGO_BODY,
+        "camera_name": CAMERA_NAME,
+        "vehicle_frame": "origin on the ground midway between the axles, x forward, y left, z up",
+        "areas": list(AREAS[town]),
+    }
+    return Scene(spec, weather, meta, dplan, L)
