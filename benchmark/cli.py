@@ -16,9 +16,6 @@ from typing import Any, Optional
 import click
 
 from benchmark.profiles import MODEL_NAMES, PROFILES, get_profile
-from eventsim.errors import USER_ERRORS
-from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
-from eventsim.render.config import RenderConfig
 
 __all__ = ["main", "run_benchmark"]
 
@@ -95,6 +92,8 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     from benchmark import data as data_mod
     from benchmark.evaluate import evaluate, mean_log_depth, qualitative_picks
     from benchmark.report import write_report
+    from eventsim.formats.manifest import MANIFEST_NAME
+    from eventsim.render.config import RenderConfig
     from ramnet.checkpoint import load_checkpoint
 
     profile = get_profile(profile_name)
@@ -166,6 +165,7 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
 def _is_profile_dataset(data: Path, profile) -> bool:
     """Whether ``data`` was generated for this profile (then missing pieces are generated too)."""
     from benchmark.data import expected_render_config
+    from eventsim.formats.manifest import load_manifest
 
     return load_manifest(data).get("configs", {}).get("render") == expected_render_config(profile.data)
 
@@ -202,6 +202,7 @@ def main(verbose: bool) -> None:
 def run(data, profile_name, models, run_dir, seed, device, threads, ray_address) -> None:
     """Generate or reuse the data, train every model, evaluate on the test area, write the report."""
     from benchmark.data import DatasetError
+    from eventsim.errors import USER_ERRORS
 
     run_dir = run_dir or Path("runs") / profile_name
     try:

@@ -3,7 +3,7 @@
 Pure NumPy functions. A pixel counts where the ground truth is finite, positive and below the max depth
 (sky and anything beyond the render's ``max_depth_m`` read exactly the max depth: they are excluded,
 as E2Depth's evaluation does with ``gt < max(gt)``). Deviations from the released RAM Net evaluation
-(ramnet-released-code.md Sec. 4), all towards the standard definitions (Eigen et al.; KITTI):
+(its ``evaluation.py``), all towards the standard definitions (Eigen et al.; KITTI):
 
 * ``sq_rel`` = mean((p - t)^2 / t) (released: divides by t^2);
 * ``si_log`` = 100 sqrt(mean(g^2) - mean(g)^2), g = ln p - ln t (released: |g|, no sqrt, no x100);

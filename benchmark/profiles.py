@@ -16,17 +16,15 @@ the frame and after each package's 5th grid, the baselines after the frame only.
 """
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from eventsim.formats.manifest import sequence_key
-from eventsim.render.config import RenderConfig
-from ramnet.registry import list_models
-from scenes import town_split
+from ramnet.names import MODEL_NAMES
+
+if TYPE_CHECKING:
+    from eventsim.render.config import RenderConfig
 
 __all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES"]
 
-#: every model of the paper's comparison, in the order of its figures (the registry's order).
-MODEL_NAMES: tuple[str, ...] = tuple(list_models())
 
 
 @dataclass(frozen=True)
@@ -54,8 +52,10 @@ class DataSpec:
         if self.train_sequences < 1 or self.town5_sequences < 2:
             raise ValueError(f"need >= 1 training sequence per town and >= 2 town-5 sequences (one val, one test), got {self.train_sequences}, {self.town5_sequences}")
 
-    def render_config(self) -> RenderConfig:
+    def render_config(self) -> "RenderConfig":
         """The render settings of every town (the rest are RenderConfig's defaults)."""
+        from eventsim.render.config import RenderConfig  # here, not at the top: `benchmark --help` loads no zarr
+
         return RenderConfig(seconds=self.seconds, width=self.width, height=self.height, rate_hz=self.rate_hz,
                             label_rate_hz=self.label_rate_hz)
 
@@ -65,6 +65,9 @@ class DataSpec:
 
     def expected_sequences(self) -> dict[str, str]:
         """``townNN/seq_NNNN`` -> split, for every sequence of the spec."""
+        from eventsim.formats.manifest import sequence_key
+        from scenes import town_split
+
         return {sequence_key(t, i): town_split(t, i) for t, n in self.towns() for i in range(n)}
 
 

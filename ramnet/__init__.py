@@ -10,41 +10,51 @@ Public API::
 
 Modules: layers, recurrent, decoder (building blocks); ramnet (RAM Net); baselines (E, I, E+I,
 E+I no recurrency); registry (build_model); representations (log depth, and eventsim's voxel grids re-exported); losses;
-datasets (torch datasets over the generated folder, imported lazily); checkpoint.
+datasets (torch datasets over the generated folder); checkpoint; names (the model names, no torch).
+
+The names below load their module (and torch) on first use, so that ``import ramnet.names``
+and ``benchmark run --help`` stay fast.
 """
 
-from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
-from ramnet.checkpoint import load_checkpoint, save_checkpoint
-from ramnet.losses import multi_scale_gradient_loss, scale_invariant_loss, sequence_loss
-from ramnet.ramnet import RAMNet, RAMNetState
-from ramnet.registry import MODELS, build_model, list_models
-from ramnet.representations import (
-    DepthEncoding,
-    decode_log_depth,
-    encode_log_depth,
-    events_to_voxel_grid,
-    voxel_grids_by_count,
-    voxel_grids_by_time,
-)
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
 
-__all__ = [
-    "MODELS",
-    "build_model",
-    "list_models",
-    "RAMNet",
-    "RAMNetState",
-    "RecurrentUNet",
-    "RecurrentUNetState",
-    "FeedForwardUNet",
-    "DepthEncoding",
-    "encode_log_depth",
-    "decode_log_depth",
-    "events_to_voxel_grid",
-    "voxel_grids_by_time",
-    "voxel_grids_by_count",
-    "scale_invariant_loss",
-    "multi_scale_gradient_loss",
-    "sequence_loss",
-    "save_checkpoint",
-    "load_checkpoint",
-]
+if TYPE_CHECKING:
+    from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
+    from ramnet.checkpoint import load_checkpoint, save_checkpoint
+    from ramnet.losses import multi_scale_gradient_loss, scale_invariant_loss, sequence_loss
+    from ramnet.ramnet import RAMNet, RAMNetState
+    from ramnet.registry import MODELS, build_model, list_models
+    from ramnet.representations import (
+        DepthEncoding,
+        decode_log_depth,
+        encode_log_depth,
+        events_to_voxel_grid,
+        voxel_grids_by_count,
+        voxel_grids_by_time,
+    )
+
+_LAZY = {
+    "ramnet.registry": ("MODELS", "build_model", "list_models"),
+    "ramnet.ramnet": ("RAMNet", "RAMNetState"),
+    "ramnet.baselines": ("RecurrentUNet", "RecurrentUNetState", "FeedForwardUNet"),
+    "ramnet.representations": ("DepthEncoding", "encode_log_depth", "decode_log_depth", "events_to_voxel_grid",
+                               "voxel_grids_by_time", "voxel_grids_by_count"),
+    "ramnet.losses": ("scale_invariant_loss", "multi_scale_gradient_loss", "sequence_loss"),
+    "ramnet.checkpoint": ("save_checkpoint", "load_checkpoint"),
+}
+_MODULE_OF = {name: module for module, names in _LAZY.items() for name in names}
+
+__all__ = [name for names in _LAZY.values() for name in names]
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _MODULE_OF:
+        raise AttributeError(f"module 'ramnet' has no attribute {name!r}")
+    value = getattr(import_module(_MODULE_OF[name]), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_MODULE_OF))

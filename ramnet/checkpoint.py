@@ -2,7 +2,7 @@
 
 The depth encoding (Dmax, alpha) fixes what the network's output means, so it is stored with every
 checkpoint (the released ``test.py`` re-derived alpha from a default and silently used 5.7 for a
-model trained with another value; see ramnet-released-code.md Sec. 4).
+model trained with another value).
 """
 
 from pathlib import Path

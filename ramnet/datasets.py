@@ -6,7 +6,7 @@ the files: ``render_zarr.open_render`` for ``render.zarr``, ``events_h5.read_eve
 Nothing loads a whole sequence: every item reads the frames, labels and events of its own time
 span, so DataLoader workers scale.
 
-**Timeline** (the released ``data_loader/dataset.py``, Sec. 2.2 of ramnet-released-code.md). The
+**Timeline** (the released ``data_loader/dataset.py``). The
 labels (depth, rgb) come at ``label_t_us``, at the render's ``label_rate_hz`` (25 Hz). Voxel grid
 ``j >= 1`` holds the events with ``label_t_us[j-1] <= t < label_t_us[j]`` (40 ms) and has the depth
 label of ``label_t_us[j]``; grid 0 would hold the events before the first frame and does not exist.

@@ -14,6 +14,7 @@ from typing import Any
 from torch import nn
 
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet
+from ramnet.names import MODEL_NAMES
 from ramnet.ramnet import RAMNet
 
 __all__ = ["MODELS", "build_model", "build_options", "list_models", "model_name"]
@@ -35,14 +36,10 @@ def _ei_ff(**options: Any) -> nn.Module:
     return FeedForwardUNet(**options)
 
 
-#: name -> builder (paper names: RAM Net, E, I, E+I, E+I no recurrency).
-MODELS: dict[str, Callable[..., nn.Module]] = {
-    "ramnet": _ramnet,
-    "e": _recurrent("e"),
-    "i": _recurrent("i"),
-    "ei": _recurrent("ei"),
-    "ei-ff": _ei_ff,
-}
+#: name -> builder, in the order of :data:`ramnet.names.MODEL_NAMES` (RAM Net, E, I, E+I, E+I no recurrency).
+MODELS: dict[str, Callable[..., nn.Module]] = dict(
+    zip(MODEL_NAMES, (_ramnet, _recurrent("e"), _recurrent("i"), _recurrent("ei"), _ei_ff), strict=True)
+)
 
 
 def list_models() -> list[str]:

@@ -86,6 +86,30 @@ def test_export_loads_neither_torch_nor_ramnet(tmp_path):
     assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout + result.stderr
 
 
+def test_the_command_lines_start_without_torch():
+    """``benchmark run --help`` lists the models from ramnet.names; the networks load only when a run needs them."""
+    code = (
+        "import sys\n"
+        "import benchmark.cli, eventsim.cli, ramnet\n"
+        "assert ramnet.build_model.__module__ == 'ramnet.registry'  # the lazy face still resolves\n"
+        "print('torch' in sys.modules)\n"
+    )
+    probe = "import sys, benchmark.cli, eventsim.cli, ramnet; print('torch' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "False", "importing the command lines loaded torch"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == "True"
+
+
+def test_the_registry_serves_exactly_the_listed_names():
+    from ramnet.names import MODEL_NAMES
+    from ramnet.registry import MODELS
+
+    assert tuple(MODELS) == MODEL_NAMES
+
+
 def test_scenes_errors_are_eventsims_user_errors():
     """The very classes of scenes.errors, reported by the command line as one line and exit status 2."""
     import scenes.errors

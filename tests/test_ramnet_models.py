@@ -6,7 +6,7 @@ import torch
 import ramnet
 from ramnet import DepthEncoding, build_model
 
-# Measured on the released classes (ramnet-released-code.md Sec. 1): base 32, 3 encoders.
+# Measured on the released classes (rpg_ramnet's ``model/model.py`` and configs): base 32, 3 encoders.
 PAPER_COUNTS = {"ramnet": 14_884_353, "e": 10_710_401, "i": 10_707_201, "ei": 10_711_201, "ei-ff": 4_516_257}
 RAMNET_MODULES = {
     "head_image": 832,

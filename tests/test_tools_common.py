@@ -72,3 +72,12 @@ def make_dataset(root: Path) -> dict:
     for town, index in ((1, 0), (1, 1), (5, 0), (5, 1)):
         out[sequence_key(town, index)] = write_sequence(root, town, index)
     return out
+
+
+def test_sequence_keys_round_trip_through_the_manifest_module():
+    from eventsim.formats.manifest import parse_sequence_key, sequence_key
+
+    assert parse_sequence_key(sequence_key(5, 12)) == (5, 12)
+    assert parse_sequence_key(sequence_key(1, 0)) == (1, 0)
+    for bad in ("town1/seq_0000", "town01/seq_000", "town01/seq_0000/x", "town01\\seq_0000"):
+        assert parse_sequence_key(bad) is None

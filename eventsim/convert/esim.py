@@ -1,6 +1,6 @@
 """The ESIM event model as a numba kernel: exact crossings, sorted output, state kept across chunks.
 
-Model (docs/FORMAT.md, DESIGN.md "Event model"). Per pixel, L = log(I / 255 + eps) of the uint8
+Model (docs/FORMAT.md, "The event model"). Per pixel, L = log(I / 255 + eps) of the uint8
 gray value; between two frames L is linear in time. The reference level of a pixel is held as
 ``base + (up * C+ - down * C-)``: ``base`` is the pixel's L in the first frame and ``up``/``down``
 are integer counts of crossings. Recomputing the level from integer counts (instead of adding

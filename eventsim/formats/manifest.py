@@ -9,6 +9,7 @@ half-written manifest.
 import hashlib
 import json
 import os
+import re
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ __all__ = [
     "record_file",
     "record_unlisted",
     "sequence_key",
+    "parse_sequence_key",
+    "SEQUENCE_GLOB",
     "atomic_write_bytes",
 ]
 
@@ -33,9 +36,20 @@ MANIFEST_FORMAT = "eventsim-dataset/1"
 _CHUNK = 1 << 20
 
 
+#: the sequence folders of a dataset root, for ``Path.glob``
+SEQUENCE_GLOB = "town[0-9][0-9]/seq_[0-9][0-9][0-9][0-9]"
+_KEY = re.compile(r"^town(\d{2})/seq_(\d{4})$")
+
+
 def sequence_key(town: int, index: int) -> str:
     """Folder of a sequence relative to the dataset root, e.g. ``town01/seq_0003``."""
     return f"town{town:02d}/seq_{index:04d}"
+
+
+def parse_sequence_key(key: str) -> tuple[int, int] | None:
+    """(town, index) of a key ``townNN/seq_NNNN``; None for anything else."""
+    m = _KEY.match(key)
+    return (int(m.group(1)), int(m.group(2))) if m else None
 
 
 def file_digest(path: Path) -> dict[str, Any]:

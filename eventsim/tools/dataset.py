@@ -1,20 +1,16 @@
 """Finding the sequences of a dataset folder: from ``dataset.json`` and from the folders on disk."""
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from eventsim.errors import FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME
-from eventsim.formats.manifest import MANIFEST_NAME, load_manifest, sequence_key
+from eventsim.formats.manifest import MANIFEST_NAME, SEQUENCE_GLOB, load_manifest, parse_sequence_key, sequence_key
 from eventsim.formats.render_zarr import RENDER_NAME
 from scenes import TOWNS, town_split
 
 __all__ = ["SequenceRef", "find_sequences", "resolve_sequence"]
-
-_KEY = re.compile(r"^town(\d{2})/seq_(\d{4})$")
-
 
 @dataclass(frozen=True)
 class SequenceRef:
@@ -47,11 +43,6 @@ def _split(town: int, index: int, entry: dict[str, Any]) -> str | None:
     return town_split(town, index) if town in TOWNS else None
 
 
-def _parse_key(key: str) -> tuple[int, int] | None:
-    m = _KEY.match(key)
-    return (int(m.group(1)), int(m.group(2))) if m else None
-
-
 def find_sequences(root: Path, manifest: dict[str, Any] | None = None) -> list[SequenceRef]:
     """Every sequence listed in ``dataset.json`` or present on disk, sorted by key.
 
@@ -65,13 +56,12 @@ def find_sequences(root: Path, manifest: dict[str, Any] | None = None) -> list[S
         manifest = load_manifest(root)
     listed = manifest.get("sequences", {})
     keys = set(listed)
-    for town_dir in root.glob("town[0-9][0-9]"):
-        for seq_dir in town_dir.glob("seq_[0-9][0-9][0-9][0-9]"):
-            if seq_dir.is_dir():
-                keys.add(f"{town_dir.name}/{seq_dir.name}")
+    for seq_dir in root.glob(SEQUENCE_GLOB):
+        if seq_dir.is_dir():
+            keys.add(seq_dir.relative_to(root).as_posix())
     refs = []
     for key in sorted(keys):
-        parsed = _parse_key(key)
+        parsed = parse_sequence_key(key)
         if parsed is None:
             raise FormatError(f"{root / MANIFEST_NAME}: sequence key {key!r} is not of the form townNN/seq_NNNN")
         town, index = parsed
@@ -87,7 +77,7 @@ def resolve_sequence(path: Path) -> SequenceRef:
         path = path.parent
     if not (path / RENDER_NAME).exists():
         raise FormatError(f"{path}: not a sequence folder (no {RENDER_NAME}); give DATA/townNN/seq_NNNN")
-    parsed = _parse_key(f"{path.parent.name}/{path.name}")
+    parsed = parse_sequence_key(f"{path.parent.name}/{path.name}")
     if parsed is None:
         raise FormatError(f"{path}: a sequence folder is named townNN/seq_NNNN")
     town, index = parsed
