@@ -3,6 +3,11 @@
 A thin shell over :mod:`benchmark.data`, :mod:`benchmark.train`, :mod:`benchmark.evaluate` and
 :mod:`benchmark.report`. Every stage leaves files, so an interrupted run resumes: finished sequences
 and trained models are reused, a model's training continues from its last checkpoint.
+
+Everything a user can get wrong is checked before the data stage (the options, the device, the run
+folder: :func:`benchmark.run_folder.check_run_folder`, the data folder: :func:`benchmark.data.prepare_data`)
+and reported as one line with a non-zero exit status (:data:`benchmark.errors.USER_ERRORS`);
+``benchmark --debug run ...`` shows the traceback.
 """
 
 import logging
@@ -22,8 +27,21 @@ __all__ = ["main", "run_benchmark"]
 log = logging.getLogger("benchmark")
 
 
-class BenchmarkError(click.ClickException):
-    pass
+class _Group(click.Group):
+    """Reports a user's error (any of ``USER_ERRORS``, or an OSError: a full disk, a vanished folder) as one
+    line and exit status 1, unless ``--debug``; anything else is a bug and keeps its traceback."""
+
+    def invoke(self, ctx: click.Context) -> Any:
+        from benchmark.errors import USER_ERRORS
+        from eventsim.errors import os_error_message
+
+        try:
+            return super().invoke(ctx)
+        except (*USER_ERRORS, OSError) as exc:
+            if ctx.params.get("debug"):
+                raise
+            message = str(exc) if isinstance(exc, USER_ERRORS) else os_error_message(exc)
+            raise click.ClickException(message) from None
 
 
 def _machine() -> dict[str, Any]:
@@ -58,11 +76,25 @@ def _versions() -> dict[str, str]:
 
 
 def _import_ray():
+    from benchmark.errors import BenchmarkError
+
     try:
         import ray
     except ImportError:
         raise BenchmarkError("--ray-address needs Ray, which is not installed: pip install 'eventsim[ray]'") from None
     return ray
+
+
+def _check_device(device: Optional[str]) -> str:
+    """The torch device to use: ``--device`` as given (cuda only where torch sees a GPU), else cuda if there is one."""
+    import torch
+
+    from benchmark.errors import BenchmarkError
+
+    if device == "cuda" and not torch.cuda.is_available():
+        raise BenchmarkError("--device cuda: torch sees no CUDA GPU (none here, or a CPU-only torch); pass --device cpu, "
+                             "or leave --device out to use a GPU where there is one")
+    return device or ("cuda" if torch.cuda.is_available() else "cpu")
 
 
 def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, seed: int, device: str, ray_address: Optional[str]) -> dict[str, Any]:
@@ -85,37 +117,38 @@ def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, seed:
 
 
 def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, models: list[str], seed: int = 0,
-                  device: Optional[str] = None, threads: Optional[int] = None, ray_address: Optional[str] = None) -> dict[str, Any]:
-    """The whole benchmark; returns the results dict also written to ``run_dir/results.json``."""
+                  device: Optional[str] = None, threads: Optional[int] = None, ray_address: Optional[str] = None,
+                  verify: bool = True) -> dict[str, Any]:
+    """The whole benchmark; returns the results dict also written to ``run_dir/results.json``.
+
+    ``verify``: check a reused dataset's files against its dataset.json before reading them.
+
+    Raises:
+        any of :data:`benchmark.errors.USER_ERRORS`: naming the option or file, the problem and the fix;
+            the run folder and the data folder are checked before any data is generated.
+    """
     import torch
 
-    from benchmark import data as data_mod
+    from benchmark.data import prepare_data
     from benchmark.evaluate import evaluate, mean_log_depth, qualitative_picks
-    from benchmark.report import write_report
-    from eventsim.formats.manifest import MANIFEST_NAME
+    from benchmark.report import RESULTS_FORMAT, write_report
+    from benchmark.run_folder import check_run_folder
     from eventsim.render.config import RenderConfig
     from ramnet.checkpoint import load_checkpoint
 
     profile = get_profile(profile_name)
     if ray_address is not None:
         _import_ray()  # fail before the data stage, not after it
+    device = _check_device(device)
+    check_run_folder(run_dir, profile, seed)
     threads = threads or profile.threads
     torch.set_num_threads(threads)
-    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     machine = _machine()
     t_start = time.perf_counter()
-    run_dir.mkdir(parents=True, exist_ok=True)
 
     # --- data
     t0 = time.perf_counter()
-    if data is None:
-        data = Path("benchmark-data") / profile.name
-        summary = data_mod.ensure_dataset(data, profile.data)
-    elif (data / MANIFEST_NAME).exists() and not _is_profile_dataset(data, profile):
-        summary = data_mod.check_dataset(data)  # the user's own dataset: used as it is
-        summary["stages"] = {"render_s": 0.0, "convert_s": 0.0, "reused": True}
-    else:
-        summary = data_mod.ensure_dataset(data, profile.data)
+    data, summary = prepare_data(data, profile, verify=verify)
     data_s = time.perf_counter() - t0
     render_config = summary.get("render_config") or {}
     max_depth_m = float(render_config.get("max_depth_m", RenderConfig.max_depth_m))
@@ -129,11 +162,11 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
 
     # --- evaluation
     t0 = time.perf_counter()
-    from benchmark.train import model_dir
+    from benchmark.train import BEST_NAME, model_dir
 
     trained = {}
     for name in models:
-        model, encoding, extra = load_checkpoint(model_dir(run_dir, name) / "best.pt")
+        model, encoding, extra = load_checkpoint(model_dir(run_dir, name) / BEST_NAME)
         trained[name] = model
     test_keys = summary["splits"]["test"]
     constant_m = float(torch.tensor(mean_log_depth(data, summary["splits"]["train"], max_depth_m)).exp())
@@ -145,7 +178,7 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
 
     machine["load_end"] = [round(x, 2) for x in os.getloadavg()]
     results = {
-        "format": "benchmark-results/1",
+        "format": RESULTS_FORMAT,
         "config": {"profile": profile.to_dict(), "models": models, "seed": seed, "device": device, "threads": threads,
                    "max_depth_m": max_depth_m, "constant_depth_m": constant_m, "depth_encoding": encoding.to_dict(),
                    "ray_address": ray_address, "command": " ".join(sys.argv)},
@@ -162,25 +195,18 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     return results
 
 
-def _is_profile_dataset(data: Path, profile) -> bool:
-    """Whether ``data`` was generated for this profile (then missing pieces are generated too)."""
-    from benchmark.data import expected_render_config
-    from eventsim.formats.manifest import load_manifest
-
-    return load_manifest(data).get("configs", {}).get("render") == expected_render_config(profile.data)
-
-
 def _parse_models(_ctx, _param, value: tuple[str, ...]) -> list[str]:
     names = [n.strip() for v in value for n in v.split(",") if n.strip()] or list(MODEL_NAMES)
     unknown = [n for n in names if n not in MODEL_NAMES]
     if unknown:
-        raise click.BadParameter(f"unknown model(s) {unknown}; choose from {', '.join(MODEL_NAMES)}")
+        raise click.BadParameter(f"unknown model(s) {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)} (comma-separated)")
     return list(dict.fromkeys(names))
 
 
-@click.group()
+@click.group(cls=_Group)
 @click.option("-v", "--verbose", is_flag=True, help="Log debug messages.")
-def main(verbose: bool) -> None:
+@click.option("--debug", is_flag=True, help="Show the traceback of an error instead of its one-line message.")
+def main(verbose: bool, debug: bool) -> None:
     """Train and score RAM Net and the paper's baselines on data generated by eventsim."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for name in ("benchmark", "eventsim"):
@@ -195,21 +221,17 @@ def main(verbose: bool) -> None:
               help="quick: 60 min on a 2-core CPU; paper: the paper's settings (GPU); smoke: minutes, for tests.")
 @click.option("--models", multiple=True, callback=_parse_models, help=f"Models to train, comma-separated or repeated [default: all: {','.join(MODEL_NAMES)}].")
 @click.option("--out", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run folder [default: runs/<profile>]. Rerunning resumes it.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the weights and of the sample order.")
+@click.option("--seed", type=click.IntRange(min=0, max=2**63 - 1), default=0, show_default=True, help="Seed of the weights and of the sample order.")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None, help="Torch device [default: cuda if available].")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Torch intra-op threads [default: the profile's, 2 on the quick profile; 1 if another job shares a 2-core machine].")
+@click.option("--threads", type=click.IntRange(min=1, max=os.cpu_count() or 1), default=None, help="Torch intra-op threads [default: the profile's, 2 on the quick profile; 1 if another job shares a 2-core machine].")
 @click.option("--ray-address", default=None, help="Train the models side by side as Ray tasks, one GPU each ('auto' or HOST:PORT).")
-def run(data, profile_name, models, run_dir, seed, device, threads, ray_address) -> None:
+@click.option("--no-verify", "verify", is_flag=True, flag_value=False, default=True,
+              help="Skip checking a reused dataset's files against the sha256 in its dataset.json (1-4 s for the quick profile).")
+def run(data, profile_name, models, run_dir, seed, device, threads, ray_address, verify) -> None:
     """Generate or reuse the data, train every model, evaluate on the test area, write the report."""
-    from benchmark.data import DatasetError
-    from eventsim.errors import USER_ERRORS
-
     run_dir = run_dir or Path("runs") / profile_name
-    try:
-        results = run_benchmark(profile_name=profile_name, data=data, run_dir=run_dir, models=models, seed=seed,
-                                device=device, threads=threads, ray_address=ray_address)
-    except (DatasetError, *USER_ERRORS) as exc:  # the stages' own errors name the file and the fix
-        raise BenchmarkError(str(exc)) from None
+    results = run_benchmark(profile_name=profile_name, data=data, run_dir=run_dir, models=models, seed=seed,
+                            device=device, threads=threads, ray_address=ray_address, verify=verify)
     click.echo(f"results: {run_dir / 'results.md'} ({results['wall_seconds'] / 60:.1f} min)")
 
 

@@ -38,28 +38,31 @@ from tqdm import tqdm
 
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
-from ramnet.datasets import StreamDataset
+from ramnet.datasets import StreamDataset, check_depth
 from ramnet.ramnet import RAMNet, RAMNetState
 from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
 from benchmark.metrics import MetricAccumulator, frame_metrics, valid_mask
+from benchmark.profiles import TRAIN_FRAME_RATE_HZ  # E+I no recurrency always sees one grid of the last 200 ms
 
 __all__ = ["evaluate", "mean_log_depth", "qualitative_picks"]
 
 log = logging.getLogger(__name__)
 
-#: the frame rate of training: E+I no recurrency always sees one grid of the last 1 / 5 Hz = 200 ms.
-TRAIN_FRAME_RATE_HZ = 5.0
-
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
-    """Mean of ln(depth) over the valid pixels of every ``label_stride``-th label of ``keys``."""
+    """Mean of ln(depth) over the valid pixels of every ``label_stride``-th label of ``keys``.
+
+    Raises:
+        FormatError: a label holds NaN or Inf (:func:`ramnet.datasets.check_depth`).
+    """
     total, count = 0.0, 0
     for key in keys:
-        depth = open_render(Path(root) / key / RENDER_NAME)["depth"]
+        path = Path(root) / key / RENDER_NAME
+        depth = open_render(path)["depth"]
         for i in range(0, depth.shape[0], label_stride):
-            d = np.asarray(depth[i], np.float64)
+            d = check_depth(np.asarray(depth[i : i + 1], np.float64), path, np.array([i]))[0]
             m = valid_mask(d, max_depth_m)
             total += float(np.log(d[m]).sum())
             count += int(m.sum())
@@ -211,43 +214,43 @@ def evaluate(
     acc, const_acc = MetricAccumulator(), MetricAccumulator()
     qualitative: dict[tuple[str, int], dict[str, Any]] = {p: {"key": p[0], "grid": p[1], "predictions": {}} for p in picks}
     n_grids = {key: len(StreamDataset(root, key)) for key in test_keys}
-    bar = tqdm(total=sum(n_grids.values()) * len(frame_rates_hz), desc="evaluate", unit="grid", dynamic_ncols=True, disable=not progress)
-    for r_i, rate in enumerate(frame_rates_hz):
-        for key in test_keys:
-            ds = StreamDataset(root, key, frame_rate_hz=rate, depth_encoding=depth_encoding)
-            k = ds.k
-            label_t_us = ds.sequence.label_t_us
-            window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
-            for runner in runners:
-                runner.reset()
-            for i in range(len(ds)):
-                item = ds[i]
-                j = i + 1
-                has_image = bool(item["has_image"])
-                events = item["events"][None].to(dev)
-                image = item["image"][None].to(dev) if has_image else None
-                window = None
-                if need_window and has_image:  # the last 200 ms, as in training, at every test frame rate
-                    grid = ds.sequence.voxel_grids(label_t_us[[max(j - window_grids, 0), j]], events.shape[1])[0]
-                    window = torch.from_numpy(grid)[None].to(dev)
-                scored = j > warmup_grids and j >= k
-                gt_m = ds.sequence.depth(np.array([j]))[0, 0] if scored else None
-                pick = qualitative.get((key, j)) if r_i == 0 and has_image else None
-                arrival = _Arrival(events, image, window, j % k, k)
+    with tqdm(total=sum(n_grids.values()) * len(frame_rates_hz), desc="evaluate", unit="grid", dynamic_ncols=True,
+              disable=not progress) as bar:  # closed on an error too, so its message starts a line
+        for r_i, rate in enumerate(frame_rates_hz):
+            for key in test_keys:
+                ds = StreamDataset(root, key, frame_rate_hz=rate, depth_encoding=depth_encoding)
+                k = ds.k
+                label_t_us = ds.sequence.label_t_us
+                window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
                 for runner in runners:
-                    for index, pred in runner.step(arrival):
-                        if not scored:
-                            continue
-                        pred_m = depth_encoding.decode(pred[0, 0].float().cpu()).numpy()
-                        acc.add((rate, runner.name, index), frame_metrics(pred_m, gt_m, max_depth_m))
-                        if pick is not None and index == 0:
-                            pick["predictions"][runner.name] = pred_m
-                if scored:
-                    const_acc.add((rate,), frame_metrics(np.full_like(gt_m, constant_depth_m), gt_m, max_depth_m))
-                if pick is not None:
-                    pick.update(events=item["events"].sum(0).numpy(), image=item["image"][0].numpy(), depth_m=gt_m)
-                bar.update(1)
-    bar.close()
+                    runner.reset()
+                for i in range(len(ds)):
+                    item = ds[i]
+                    j = i + 1
+                    has_image = bool(item["has_image"])
+                    events = item["events"][None].to(dev)
+                    image = item["image"][None].to(dev) if has_image else None
+                    window = None
+                    if need_window and has_image:  # the last 200 ms, as in training, at every test frame rate
+                        grid = ds.sequence.voxel_grids(label_t_us[[max(j - window_grids, 0), j]], events.shape[1])[0]
+                        window = torch.from_numpy(grid)[None].to(dev)
+                    scored = j > warmup_grids and j >= k
+                    gt_m = ds.sequence.depth(np.array([j]))[0, 0] if scored else None
+                    pick = qualitative.get((key, j)) if r_i == 0 and has_image else None
+                    arrival = _Arrival(events, image, window, j % k, k)
+                    for runner in runners:
+                        for index, pred in runner.step(arrival):
+                            if not scored:
+                                continue
+                            pred_m = depth_encoding.decode(pred[0, 0].float().cpu()).numpy()
+                            acc.add((rate, runner.name, index), frame_metrics(pred_m, gt_m, max_depth_m))
+                            if pick is not None and index == 0:
+                                pick["predictions"][runner.name] = pred_m
+                    if scored:
+                        const_acc.add((rate,), frame_metrics(np.full_like(gt_m, constant_depth_m), gt_m, max_depth_m))
+                    if pick is not None:
+                        pick.update(events=item["events"].sum(0).numpy(), image=item["image"][0].numpy(), depth_m=gt_m)
+                    bar.update(1)
     per_index: dict[float, dict[str, dict[int, dict[str, float]]]] = {rate: {} for rate in frame_rates_hz}
     for rate, name, index in acc.keys():
         per_index[rate].setdefault(name, {})[index] = acc.mean((rate, name, index))

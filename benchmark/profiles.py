@@ -16,15 +16,17 @@ the frame and after each package's 5th grid, the baselines after the frame only.
 """
 
 from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Optional
 
 from ramnet.names import MODEL_NAMES
 
 if TYPE_CHECKING:
     from eventsim.render.config import RenderConfig
 
-__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES"]
+__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES", "TRAIN_FRAME_RATE_HZ"]
 
+#: frames per second in training samples: a package is K = label rate / 5 Hz voxel grids, then a frame
+TRAIN_FRAME_RATE_HZ = 5.0
 
 
 @dataclass(frozen=True)
@@ -105,16 +107,31 @@ class Profile:
         divisor = 2**self.num_encoders
         if any(c % divisor or c < 8 for c in self.crop):
             raise ValueError(f"crop {self.crop} must be multiples of {divisor} (2 ** num_encoders) and >= 8")
-        if self.crop[0] > self.data.height or self.crop[1] > self.data.width:
-            raise ValueError(f"crop {self.crop} larger than the {self.data.height}x{self.data.width} renders")
         if not 0.0 <= self.si_lambda <= 1.0:
             raise ValueError(f"si_lambda must be in [0, 1], got {self.si_lambda}")
         for name in ("batch_size", "iterations", "sequence_length", "step", "checkpoint_every", "val_every", "val_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"Profile.{name} must be >= 1, got {getattr(self, name)}")
-        packages = int(self.data.seconds * self.data.label_rate_hz - 1) // 5
+        problem = self.unfit(width=self.data.width, height=self.data.height, seconds=self.data.seconds,
+                             label_rate_hz=self.data.label_rate_hz)
+        if problem:
+            raise ValueError(f"profile {self.name}: {problem}")
+
+    def unfit(self, *, width: int, height: int, seconds: float, label_rate_hz: float) -> Optional[str]:
+        """Why this profile cannot train and evaluate on renders with these settings, or None if it can.
+
+        Checked for the profile's own data on creation and for a dataset of the user's own before a run.
+        """
+        if self.crop[0] > height or self.crop[1] > width:
+            return f"the {self.crop[1]}x{self.crop[0]} crop (WxH) is larger than its {width}x{height} frames"
+        rates = (TRAIN_FRAME_RATE_HZ, *self.eval_frame_rates_hz)
+        if any(abs(label_rate_hz / r - round(label_rate_hz / r)) > 1e-6 or round(label_rate_hz / r) < 1 for r in rates):
+            return f"its labels at {label_rate_hz:g} Hz are not a multiple of the frame rates ({', '.join(f'{r:g}' for r in rates)} Hz)"
+        k = round(label_rate_hz / TRAIN_FRAME_RATE_HZ)
+        packages = int(seconds * label_rate_hz - 1) // k
         if packages < self.sequence_length:
-            raise ValueError(f"{self.data.seconds} s sequences hold {packages} packages, fewer than sequence_length {self.sequence_length}")
+            return f"its {seconds:g} s sequences hold {packages} packages of {k} grids, fewer than the {self.sequence_length} of a sample"
+        return None
 
     def model_options(self) -> dict[str, Any]:
         return {"base_channels": self.base_channels, "num_encoders": self.num_encoders}

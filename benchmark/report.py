@@ -7,6 +7,7 @@ run supports it. Figures use matplotlib's Agg backend.
 """
 
 import csv
+import io
 import json
 import math
 from pathlib import Path
@@ -14,9 +15,13 @@ from typing import Any, Optional
 
 import numpy as np
 
+from benchmark.errors import write_atomic
 from benchmark.metrics import CUTOFFS_M, METRICS
 
-__all__ = ["PAPER", "LABELS", "claims", "write_report"]
+__all__ = ["PAPER", "LABELS", "claims", "write_report", "RESULTS_NAME", "RESULTS_FORMAT"]
+
+RESULTS_NAME = "results.json"
+RESULTS_FORMAT = "benchmark-results/1"
 
 LABELS = {"ramnet": "RAM Net", "e": "E", "i": "I", "ei": "E+I", "ei-ff": "E+I no rec.", "constant": "constant (train mean log depth)"}
 
@@ -98,22 +103,34 @@ def _json_ready(obj: Any) -> Any:
     return obj
 
 
-def _write_csv(path: Path, ev: dict[str, Any]) -> None:
+def _csv_text(ev: dict[str, Any]) -> str:
+    """``per_frame.csv``: one row per frame rate, model and frame index."""
     cutoffs = [f"mae_{c:g}m" for c in CUTOFFS_M]
     cols = ["frame_rate_hz", "model", "frame_index", "frames", *METRICS, *cutoffs, *[f"frames_{c}" for c in cutoffs]]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(cols)
-        for rate, models in ev["per_index"].items():
-            for model, curve in models.items():
-                for index, m in curve.items():
-                    w.writerow([rate, model, index, *[m.get(c, "") for c in cols[3:]]])
-            const = ev["constant"].get(rate)
-            if const:
-                w.writerow([rate, "constant", "all", *[const.get(c, "") for c in cols[3:]]])
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    w.writerow(cols)
+    for rate, models in ev["per_index"].items():
+        for model, curve in models.items():
+            for index, m in curve.items():
+                w.writerow([rate, model, index, *[m.get(c, "") for c in cols[3:]]])
+        const = ev["constant"].get(rate)
+        if const:
+            w.writerow([rate, "constant", "all", *[const.get(c, "") for c in cols[3:]]])
+    return text.getvalue()
 
 
-def _curve_figure(path: Path, ev: dict[str, Any], rate: float, title: str) -> None:
+def _png(fig: Any) -> bytes:
+    """The figure as PNG bytes, closed: the caller writes them whole or not at all."""
+    import matplotlib.pyplot as plt
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def _curve_figure(ev: dict[str, Any], rate: float, title: str) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,11 +151,10 @@ def _curve_figure(path: Path, ev: dict[str, Any], rate: float, title: str) -> No
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return _png(fig)
 
 
-def _qualitative_figure(path: Path, qualitative: list[dict[str, Any]], models: list[str], max_depth_m: float) -> None:
+def _qualitative_figure(qualitative: list[dict[str, Any]], models: list[str], max_depth_m: float) -> bytes:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -169,8 +185,7 @@ def _qualitative_figure(path: Path, qualitative: list[dict[str, Any]], models: l
         axes[r][0].set_ylabel(f"{q['key']}\ngrid {q['grid']}", fontsize=6)
     fig.suptitle("test frames: predictions right after the frame (log depth, 2 m to max depth; the sky reads max depth)", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    return _png(fig)
 
 
 def _markdown(results: dict[str, Any]) -> str:
@@ -259,18 +274,25 @@ def _markdown(results: dict[str, Any]) -> str:
 
 
 def write_report(run_dir: Path, results: dict[str, Any]) -> dict[str, Path]:
-    """Write every report file into ``run_dir``; ``results`` holds config, data, machine, training, evaluation."""
+    """Write every report file into ``run_dir``; ``results`` holds config, data, machine, training, evaluation.
+
+    Each file is written whole or not at all (a full disk leaves the previous one).
+
+    Raises:
+        WriteError: a file could not be written; the message names it and the fix.
+    """
     run_dir = Path(run_dir)
     ev = results["evaluation"]
     qualitative = ev.pop("qualitative", [])
     results["claims"] = claims(ev)
-    paths = {name: run_dir / name for name in ("results.json", "results.md", "per_frame.csv", "fig4b.png", "fig4c.png", "qualitative.png")}
-    paths["results.json"].write_text(json.dumps(_json_ready(results), indent=1) + "\n")
-    paths["results.md"].write_text(_markdown(results))
-    _write_csv(paths["per_frame.csv"], ev)
+    contents = {RESULTS_NAME: (json.dumps(_json_ready(results), indent=1) + "\n").encode(),
+                "results.md": _markdown(results).encode(), "per_frame.csv": _csv_text(ev).encode()}
     rates = list(ev["per_index"])
     for name, rate, title in (("fig4b.png", 5.0, "images 5 Hz, events 25 Hz (Fig. 4b)"), ("fig4c.png", 1.0, "images 1 Hz, events 25 Hz (Fig. 4c)")):
         if rate in rates:
-            _curve_figure(paths[name], ev, rate, title)
-    _qualitative_figure(paths["qualitative.png"], qualitative, results["config"]["models"], results["config"]["max_depth_m"])
+            contents[name] = _curve_figure(ev, rate, title)
+    contents["qualitative.png"] = _qualitative_figure(qualitative, results["config"]["models"], results["config"]["max_depth_m"])
+    paths = {name: run_dir / name for name in contents}
+    for name, data in contents.items():
+        write_atomic(paths[name], data)
     return paths

@@ -16,7 +16,9 @@ augmentation, so it depends on nothing else. ``last.pt`` (every ``checkpoint_eve
 holds weights, optimizer, iteration, RNG state, the selection so far and the training settings; a
 rerun with the same settings resumes from it and ends with the same weights as an uninterrupted run
 (raising only ``iterations`` continues a finished run; other changed settings are an error). Checkpoints are plain state dicts, loaded with
-``weights_only=True``.
+``weights_only=True`` and written whole or not at all (a temporary name, then a rename), as is every
+other file here: a kill or a full disk leaves the previous file. A resume first drops the lines of
+``history.jsonl`` past the checkpoint, so the history holds each iteration once.
 
 Files under ``RUN_DIR/models/<name>/``: ``last.pt``, ``best.pt`` and ``final.pt`` (the last two are
 :func:`ramnet.save_checkpoint` files), ``history.jsonl`` (losses), ``done.json``; TensorBoard logs in
@@ -25,7 +27,6 @@ Files under ``RUN_DIR/models/<name>/``: ``last.pt``, ``best.pt`` and ``final.pt`
 
 import json
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,18 +39,21 @@ from tqdm import tqdm
 
 import ramnet
 from ramnet.baselines import RecurrentUNetState
+from ramnet.checkpoint import load_state, save_state
 from ramnet.datasets import SequenceDataset
 from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
+from benchmark.errors import DatasetError, RunFolderError, write_atomic, writing
 from benchmark.profiles import Profile
 
 __all__ = ["train_model", "train_step", "training_samples", "training_batch", "model_dir", "build", "collate", "run_model",
-           "TRAIN_FORMAT"]
+           "fingerprint", "check_settings", "check_model_folder", "TRAIN_FORMAT", "BEST_NAME"]
 
 log = logging.getLogger(__name__)
 
 TRAIN_FORMAT = "benchmark-train-state/1"
+LAST_NAME, BEST_NAME, FINAL_NAME, DONE_NAME, HISTORY_NAME = "last.pt", "best.pt", "final.pt", "done.json", "history.jsonl"
 
 
 def model_dir(run_dir: Path, name: str) -> Path:
@@ -131,22 +135,106 @@ def training_batch(ds: SequenceDataset, iteration: int, batch_size: int, seed: i
     return _load_batch(ds, _batch_indices(iteration, batch_size, len(ds), seed), device)
 
 
-def _fingerprint(profile: Profile) -> str:
-    """The training settings a checkpoint must share to be resumed (all but the iteration count and notes)."""
-    settings = {k: v for k, v in profile.to_dict().items() if k not in ("iterations", "notes")}
+def fingerprint(profile: dict[str, Any]) -> str:
+    """The training settings (``Profile.to_dict()``) a checkpoint must share to be resumed: all but the
+    iteration count and the notes."""
+    settings = {k: v for k, v in profile.items() if k not in ("iterations", "notes")}
     return json.dumps(settings, sort_keys=True)
 
 
-def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+def _settings_differ(recorded_fingerprint: Optional[str], recorded_seed: Any, profile: Profile, seed: int) -> list[str]:
+    """What differs between the settings a run's file records and this run's, as the user would change
+    it (``--profile``, ``--seed``); empty when this run may continue it. No fingerprint (older files): same."""
+    differences = []
+    if recorded_fingerprint is not None and recorded_fingerprint != fingerprint(profile.to_dict()):
+        try:
+            name = json.loads(recorded_fingerprint).get("name")
+        except (json.JSONDecodeError, AttributeError):
+            name = None
+        differences.append(f"profile {name} (this run: --profile {profile.name})" if name != profile.name
+                           else f"other settings of profile {name} (changed since it was written)")
+    if recorded_seed != seed:
+        differences.append(f"seed {recorded_seed} (this run: --seed {seed})")
+    return differences
+
+
+def _save_state(state: dict[str, Any], path: Path) -> None:
+    with writing(path):
+        save_state(path, state)
 
 
 def _save_ramnet(model: torch.nn.Module, path: Path, extra: dict[str, Any]) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    ramnet.save_checkpoint(tmp, model, depth_encoding=DepthEncoding(), extra=extra)
-    os.replace(tmp, path)
+    with writing(path):
+        ramnet.save_checkpoint(path, model, depth_encoding=DepthEncoding(), extra=extra)
+
+
+def _folder_fix(out: Path) -> str:
+    """The fix for a damaged or foreign file in a model's folder: train that model again, or run elsewhere."""
+    return f"delete {out} to train {out.name} again, or choose another --out"
+
+
+def _read_train_state(out: Path, *, map_location: Any = "cpu") -> Optional[dict[str, Any]]:
+    """The ``last.pt`` of the model folder ``out``, or None if there is none yet.
+
+    Raises:
+        FormatError: it is unreadable (truncated, damaged, foreign); RunFolderError: not a training state.
+    """
+    out = Path(out)
+    path = out / LAST_NAME
+    if not path.exists():
+        return None
+    saved = load_state(path, map_location=map_location, fix=_folder_fix(out))
+    if saved.get("format") != TRAIN_FORMAT:
+        raise RunFolderError(f"{path}: not a training state of `benchmark run` (format {saved.get('format')!r}, expected "
+                             f"{TRAIN_FORMAT!r}); {_folder_fix(out)}")
+    return saved
+
+
+def _read_done(out: Path) -> Optional[dict[str, Any]]:
+    """The ``done.json`` summary of the model folder ``out``, or None if the model is not trained yet.
+
+    Raises:
+        RunFolderError: the file is not a JSON object.
+    """
+    out = Path(out)
+    path = out / DONE_NAME
+    if not path.exists():
+        return None
+    try:
+        summary = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+        summary = None
+    if not isinstance(summary, dict):
+        raise RunFolderError(f"{path}: not a training summary of `benchmark run` (not a JSON object); {_folder_fix(out)}")
+    return summary
+
+
+def check_settings(path: Path, recorded: dict[str, Any], profile: Profile, seed: int, run_dir: Path) -> None:
+    """Refuse to continue a file written by a run with other settings (``last.pt``, ``done.json``, ``results.json``).
+
+    Raises:
+        RunFolderError: naming the file, what differs, and the fix.
+    """
+    differences = _settings_differ(recorded.get("fingerprint"), recorded.get("seed"), profile, seed)
+    if differences:
+        raise RunFolderError(f"{path}: from a run with {' and '.join(differences)}; "
+                             f"choose another --out, or delete {run_dir} to start over")
+
+
+def check_model_folder(out: Path, profile: Profile, seed: int, run_dir: Path) -> None:
+    """Read now what a rerun will read from the model folder ``out``, so a foreign or damaged file stops
+    the run before any data is generated: ``last.pt`` and ``done.json`` (settings), and the ``best.pt``
+    that evaluation loads when the model is finished.
+
+    Raises:
+        RunFolderError, FormatError: naming the file, the problem and the fix.
+    """
+    out = Path(out)
+    for name, recorded in ((LAST_NAME, _read_train_state(out)), (DONE_NAME, _read_done(out))):
+        if recorded is not None:
+            check_settings(out / name, recorded, profile, seed, run_dir)
+    if _finished(out, profile, seed) is not None:
+        ramnet.load_checkpoint(out / BEST_NAME, fix=_folder_fix(out))
 
 
 def _tensorboard(run_dir: Path, name: str, purge_step: int):
@@ -197,14 +285,13 @@ class _Standing:
     seconds: float = 0.0
 
 
-def _finished(done_path: Path, profile: Profile, seed: int) -> Optional[dict[str, Any]]:
+def _finished(out: Path, profile: Profile, seed: int) -> Optional[dict[str, Any]]:
     """The ``done.json`` summary of a run with these settings, or None if the model still needs training."""
-    if not done_path.exists():
+    summary = _read_done(out)
+    if summary is None or summary.get("iterations") != profile.iterations or _settings_differ(
+            summary.get("fingerprint"), summary.get("seed"), profile, seed):
         return None
-    summary = json.loads(done_path.read_text())
-    same = (summary.get("iterations") == profile.iterations and summary.get("seed") == seed
-            and summary.get("fingerprint", _fingerprint(profile)) == _fingerprint(profile))
-    return summary if same else None
+    return summary
 
 
 def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int, device: torch.device) -> _Job:
@@ -215,35 +302,57 @@ def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int,
     val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False,
                              sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
     if len(train_ds) == 0 or len(val_ds) == 0:
-        raise ValueError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
+        raise DatasetError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
     val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})
     return _Job(name, profile, seed, out, device, model, optimizer, train_ds, val_ds, val_indices)
 
 
-def _resume(job: _Job) -> _Standing:
-    """Load ``last.pt`` into the job's net, optimizer and torch RNG if there is one; where training stands."""
-    last_path = job.out / "last.pt"
-    if not last_path.exists():
+def _resume(job: _Job, run_dir: Path) -> _Standing:
+    """Load ``last.pt`` into the job's net, optimizer and torch RNG if there is one; where training stands.
+
+    ``history.jsonl`` is cut back to the iterations the checkpoint holds (all of it without one).
+    """
+    saved = _read_train_state(job.out, map_location=job.device)
+    if saved is None:
+        _trim_history(job.out / HISTORY_NAME, 0)
         return _Standing()
-    saved = torch.load(last_path, map_location=job.device, weights_only=True)
-    fingerprint = _fingerprint(job.profile)
-    if (saved.get("format") != TRAIN_FORMAT or saved.get("seed") != job.seed or saved.get("profile") != job.profile.name
-            or saved.get("fingerprint", fingerprint) != fingerprint):
-        raise ValueError(f"{last_path}: from a run with other settings (profile {saved.get('profile')}, seed {saved.get('seed')}); use another --out")
+    check_settings(job.out / LAST_NAME, saved, job.profile, job.seed, run_dir)
     job.model.load_state_dict(saved["model"])
     job.optimizer.load_state_dict(saved["optimizer"])
     torch.set_rng_state(saved["torch_rng"].cpu())
     standing = _Standing(int(saved["iteration"]), float(saved["best_val"]), int(saved["best_iteration"]), float(saved["seconds"]))
-    log.info("%s: resumed from %s at iteration %d", job.name, last_path, standing.iteration)
+    _trim_history(job.out / HISTORY_NAME, standing.iteration)
+    log.info("%s: resumed from %s at iteration %d", job.name, job.out / LAST_NAME, standing.iteration)
     return standing
+
+
+def _trim_history(path: Path, iteration: int) -> None:
+    """Keep the lines of ``history.jsonl`` up to ``iteration``: those after the checkpoint are trained again.
+
+    A line cut by a kill is dropped too. Rewritten through a temporary name, so a kill here loses nothing.
+    """
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    kept = [line for line in lines if _history_iteration(line) <= iteration]
+    if kept != lines:
+        write_atomic(path, "".join(kept).encode())
+
+
+def _history_iteration(line: str) -> float:
+    """The iteration of a ``history.jsonl`` line; infinity for a line that is not a whole record."""
+    try:
+        return int(json.loads(line)["iteration"]) if line.endswith("\n") else float("inf")
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return float("inf")
 
 
 def _save_last(job: _Job, standing: _Standing) -> None:
     """``last.pt``: everything a rerun needs to continue as if never stopped (settings checked by :func:`_resume`)."""
-    _atomic_save({"format": TRAIN_FORMAT, "profile": job.profile.name, "fingerprint": _fingerprint(job.profile), "seed": job.seed,
-                  "iteration": standing.iteration, "model": job.model.state_dict(), "optimizer": job.optimizer.state_dict(),
-                  "torch_rng": torch.get_rng_state(), "best_val": standing.best_val, "best_iteration": standing.best_iteration,
-                  "seconds": standing.seconds}, job.out / "last.pt")
+    _save_state({"format": TRAIN_FORMAT, "profile": job.profile.name, "fingerprint": fingerprint(job.profile.to_dict()),
+                 "seed": job.seed, "iteration": standing.iteration, "model": job.model.state_dict(),
+                 "optimizer": job.optimizer.state_dict(), "torch_rng": torch.get_rng_state(), "best_val": standing.best_val,
+                 "best_iteration": standing.best_iteration, "seconds": standing.seconds}, job.out / LAST_NAME)
 
 
 def _validate(job: _Job, standing: _Standing) -> float:
@@ -252,7 +361,7 @@ def _validate(job: _Job, standing: _Standing) -> float:
     val = validation_loss(job.model, job.val_ds, job.val_indices, job.device, job.profile.si_lambda)
     if val < standing.best_val:
         standing.best_val, standing.best_iteration = val, step
-        _save_ramnet(job.model, job.out / "best.pt", {"iteration": step, "val_loss": val, "seed": job.seed})
+        _save_ramnet(job.model, job.out / BEST_NAME, {"iteration": step, "val_loss": val, "seed": job.seed})
     return val
 
 
@@ -264,7 +373,9 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
     """
     profile = job.profile
     writer = _tensorboard(run_dir, job.name, purge_step=standing.iteration + 1)
-    history = open(job.out / "history.jsonl", "a")
+    history_path = job.out / HISTORY_NAME
+    with writing(history_path):
+        history = open(history_path, "a")
     job.model.train()
     bar = tqdm(total=profile.iterations, initial=standing.iteration, desc=f"train {job.name}", unit="it", dynamic_ncols=True,
                disable=not show)
@@ -285,15 +396,17 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
                 record["val_loss"] = _validate(job, standing)
                 if writer is not None:
                     writer.add_scalar("loss/val", record["val_loss"], step)
-            history.write(json.dumps(record) + "\n")
-            history.flush()
+            with writing(history_path):
+                history.write(json.dumps(record) + "\n")
+                history.flush()
             bar.set_postfix(loss=f"{loss_value:.4f}", best_val=f"{standing.best_val:.4f}")
             bar.update(1)
             if step % profile.checkpoint_every == 0 or step == profile.iterations:
                 _save_last(job, standing)
     finally:
         bar.close()
-        history.close()
+        with writing(history_path):  # the last line may still be buffered
+            history.close()
         if writer is not None:
             writer.close()
     return True
@@ -315,7 +428,7 @@ def _summary(job: _Job, standing: _Standing) -> dict[str, Any]:
         "val_samples": len(job.val_indices),
         "device": str(job.device),
         "threads": torch.get_num_threads(),
-        "fingerprint": _fingerprint(job.profile),
+        "fingerprint": fingerprint(job.profile.to_dict()),
     }
 
 
@@ -340,19 +453,19 @@ def train_model(
         iteration, parameters), or ``{"interrupted": True, ...}`` when stopped by ``stop_after``.
     """
     out = model_dir(run_dir, name)
-    out.mkdir(parents=True, exist_ok=True)
-    done_path = out / "done.json"
-    summary = _finished(done_path, profile, seed)
+    with writing(out):
+        out.mkdir(parents=True, exist_ok=True)
+    summary = _finished(out, profile, seed)
     if summary is not None:
-        log.info("%s: already trained (%s), skipped", name, done_path)
+        log.info("%s: already trained (%s), skipped", name, out / DONE_NAME)
         return summary
     job = _prepare(name, profile, data_root, out, seed, torch.device(device))
-    standing = _resume(job)
+    standing = _resume(job, Path(run_dir))
     if not _iterate(job, standing, run_dir, stop_after, show=progress):
         return {"interrupted": True, "iteration": standing.iteration}
-    _save_ramnet(job.model, out / "final.pt", {"iteration": profile.iterations, "seed": seed})
+    _save_ramnet(job.model, out / FINAL_NAME, {"iteration": profile.iterations, "seed": seed})
     summary = _summary(job, standing)
-    done_path.write_text(json.dumps(summary, indent=1) + "\n")
+    write_atomic(out / DONE_NAME, (json.dumps(summary, indent=1) + "\n").encode())
     return summary
 
 

@@ -13,6 +13,7 @@ import multiprocessing as mp
 import queue
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from functools import partial
 from typing import Any
 
 from tqdm import tqdm
@@ -54,12 +55,14 @@ def run_tasks(
     ray_address: str | None = None,
     max_retries: int = 3,
     show_progress: bool = True,
+    catch: tuple[type[Exception], ...] = (),
 ) -> Iterator[tuple[dict[str, Any], Any]]:
     """Run ``fn(progress=..., **kwargs)`` for each kwargs dict in ``tasks``; yield (kwargs, result).
 
     ``fn`` must be a module-level function (it is pickled to the workers). With ``workers == 1``
-    the tasks run in this process, in order. An exception in a task propagates after the pool
-    has been shut down, so the caller sees the first failure.
+    the tasks run in this process, in order. A task that raises one of ``catch`` (a broken
+    sequence) does not stop the others: it is yielded as (kwargs, the exception). Any other
+    exception propagates after the pool has been shut down, so the caller sees the first failure.
 
     With ``ray_address`` (``"auto"``, ``"HOST:PORT"`` of a head, ``"ray://HOST:10001"``, or
     ``"local"`` for a private single-machine cluster) each task is a Ray task of one CPU, retried
@@ -67,14 +70,15 @@ def run_tasks(
     cluster's CPUs decide). ``show_progress=False`` hides the bar (the tasks still report to it).
     """
     tasks = list(tasks)
+    workers = min(workers, len(tasks))
     with tqdm(total=total_units, desc=desc, unit=unit, dynamic_ncols=True, smoothing=0.05, disable=not show_progress) as bar:
         if ray_address is not None:
-            yield from _run_ray(fn, tasks, address=ray_address, bar=bar, max_retries=max_retries)
+            yield from _run_ray(fn, tasks, address=ray_address, bar=bar, max_retries=max_retries, catch=catch)
             return
         if workers <= 1:
             progress = Progress(bar.update)
             for kwargs in tasks:
-                yield kwargs, fn(progress=progress, **kwargs)
+                yield kwargs, _outcome(partial(fn, progress=progress, **kwargs), catch)
             return
         ctx = mp.get_context("spawn")
         with ctx.Manager() as manager:
@@ -87,12 +91,20 @@ def run_tasks(
                         _drain(q, bar)
                         for fut in done:
                             kwargs = pending.pop(fut)
-                            yield kwargs, fut.result()
+                            yield kwargs, _outcome(fut.result, catch)
                     _drain(q, bar)
                 except BaseException:
                     for fut in pending:
                         fut.cancel()
                     raise
+
+
+def _outcome(result: Callable[[], Any], catch: tuple[type[Exception], ...]) -> Any:
+    """``result()``, or the exception it raised when that is one of ``catch``."""
+    try:
+        return result()
+    except catch as exc:
+        return exc
 
 
 def _drain(q: Any, bar: tqdm) -> None:
@@ -142,13 +154,14 @@ def _ray_env() -> dict[str, str]:
     return {"LP_NUM_THREADS": "1", "MUJOCO_GL": platform}
 
 
-def _run_ray(fn: Callable[..., Any], tasks: list[dict[str, Any]], *, address: str, bar: tqdm, max_retries: int) -> Iterator[tuple[dict[str, Any], Any]]:
+def _run_ray(fn: Callable[..., Any], tasks: list[dict[str, Any]], *, address: str, bar: tqdm, max_retries: int,
+             catch: tuple[type[Exception], ...]) -> Iterator[tuple[dict[str, Any], Any]]:
     """Submit every task to the Ray cluster at ``address``; yield (kwargs, result) as they finish.
 
     Progress advances by a task's units when it finishes (Ray workers cannot reach the bar).
     Output files are written by the tasks themselves, so the dataset folder must be the same
-    path on every node (a shared file system). An exception is re-raised as the task's own
-    exception type after the remaining tasks are cancelled.
+    path on every node (a shared file system). A task's exception is yielded when it is one of
+    ``catch``, else re-raised as the task's own exception type after the remaining tasks are cancelled.
     """
     import logging
 
@@ -182,6 +195,9 @@ def _run_ray(fn: Callable[..., Any], tasks: list[dict[str, Any]], *, address: st
                     result, units = ray.get(ref)
                 except ray.exceptions.RayTaskError as exc:
                     cause = getattr(exc, "cause", None)
+                    if isinstance(cause, catch):
+                        yield kwargs, cause
+                        continue
                     raise (cause if isinstance(cause, Exception) else exc) from None
                 bar.update(units)
                 yield kwargs, result

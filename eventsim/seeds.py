@@ -2,11 +2,22 @@
 
 import numpy as np
 
-__all__ = ["sequence_seed", "STAGE_RENDER", "STAGE_CONVERT"]
+from eventsim.errors import check_number
+
+__all__ = ["sequence_seed", "check_master_seed", "MAX_MASTER_SEED", "STAGE_RENDER", "STAGE_CONVERT"]
+
+# Master seeds are recorded in dataset.json and every file's attributes; below 2^63 they fit the
+# int64 of any reader.
+MAX_MASTER_SEED = (1 << 63) - 1
 
 # Each stage draws from its own stream, so adding a random draw to one stage never shifts another's.
 STAGE_RENDER = 0
 STAGE_CONVERT = 1
+
+
+def check_master_seed(master_seed: object) -> int:
+    """``master_seed`` (the ``--seed`` option) as an int in [0, MAX_MASTER_SEED], else ConfigError."""
+    return check_number("--seed", master_seed, 0, MAX_MASTER_SEED, integer=True)
 
 
 def sequence_seed(master_seed: int, town: int, index: int, stage: int = STAGE_RENDER) -> int:

@@ -18,7 +18,10 @@ its last grid.
 0.299 R + 0.587 G + 0.114 B, the released code's 0.2989 / 0.5870 / 0.1140 to rounding), shape (1, H, W).
 
 **Depth target**: ``DepthEncoding.encode`` of the metric depth (default Dmax 1000 m, alpha 5.7);
-``valid`` is True where the depth is finite and positive.
+``valid`` is True where the depth is positive. The render writes finite depth everywhere (the sky
+reads the max depth), so NaN or Inf in a label is damage: every label read is checked
+(:func:`check_depth`, a pass over what was read anyway) and refused with a :class:`FormatError`,
+never trained or scored on.
 
 **Voxel grids** are built on the full frame and normalised per grid before cropping and flipping,
 as released. ``event_input="window"`` gives one grid over a package's whole span (200 ms at 5 Hz),
@@ -33,15 +36,30 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from eventsim.errors import FormatError
+from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME, read_events
 from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from ramnet.representations import NUM_BINS, DepthEncoding, voxel_grids_by_time
 
-__all__ = ["SequenceDataset", "StreamDataset", "sequence_keys"]
+__all__ = ["SequenceDataset", "StreamDataset", "sequence_keys", "check_depth"]
 
 _EVENT_INPUTS = ("packages", "window")
+
+
+def check_depth(depth_m: np.ndarray, path: Path, labels: np.ndarray) -> np.ndarray:
+    """``depth_m`` (labels ``labels`` of the render ``path``), refused if any value is NaN or Inf.
+
+    Raises:
+        FormatError: naming the file, the first such label and the fix.
+    """
+    finite = np.isfinite(depth_m).reshape(len(depth_m), -1).all(axis=1)
+    if not finite.all():
+        label = int(np.asarray(labels)[int(np.argmin(finite))])
+        raise FormatError(f"{path}: depth label {label} holds NaN or Inf (the render writes finite depth, so the file is "
+                          "damaged); run `eventsim validate` on the dataset, then render that sequence again with "
+                          "`eventsim render --overwrite`")
+    return depth_m
 
 
 def sequence_keys(root: Union[str, Path], split: str) -> list[str]:
@@ -92,9 +110,10 @@ class _Sequence:
         return (frames.astype(np.float32) / 255.0)[:, None]
 
     def depth(self, labels: np.ndarray) -> np.ndarray:
-        """Metric depth (n, 1, H, W) float32 at the given label indices."""
+        """Metric depth (n, 1, H, W) float32 at the given label indices, all finite (:func:`check_depth`)."""
         arr = self.group()["depth"]
-        return np.stack([arr[int(i)] for i in labels]).astype(np.float32)[:, None]
+        depth = np.stack([arr[int(i)] for i in labels]).astype(np.float32)[:, None]
+        return check_depth(depth, self.render_path, labels)
 
     def voxel_grids(self, edges_us: np.ndarray, num_bins: int) -> np.ndarray:
         """One grid per ``[edges[g], edges[g+1])``: (G, num_bins, H, W)."""
@@ -102,10 +121,16 @@ class _Sequence:
         return voxel_grids_by_time(ev["x"], ev["y"], ev["t"], ev["p"], edges_us, height=self.height, width=self.width, num_bins=num_bins)
 
 
-def _frames_per_package(label_rate_hz: float, frame_rate_hz: float) -> int:
-    k = label_rate_hz / frame_rate_hz
-    if frame_rate_hz <= 0 or abs(k - round(k)) > 1e-6 or round(k) < 1:
-        raise ValueError(f"frame_rate_hz must divide the label rate {label_rate_hz} Hz, got {frame_rate_hz}")
+def _frames_per_package(label_rate_hz: float, frame_rate_hz: float, render_path: Path) -> int:
+    """K: label intervals (voxel grids) per frame.
+
+    Raises:
+        ConfigError: ``frame_rate_hz`` does not divide the label rate of the render ``render_path``.
+    """
+    k = label_rate_hz / frame_rate_hz if frame_rate_hz > 0 else 0.0
+    if abs(k - round(k)) > 1e-6 or round(k) < 1:
+        raise ConfigError(f"{render_path}: labels at {label_rate_hz:g} Hz, which frame_rate_hz {frame_rate_hz:g} does not divide; "
+                          "pass a frame rate that divides it, or use a dataset rendered with such a label rate")
     return int(round(k))
 
 
@@ -178,10 +203,12 @@ class SequenceDataset(Dataset):
         self.sequences = [_Sequence(self.root, k) for k in (keys if keys is not None else sequence_keys(root, split))]
         self.index: list[tuple[int, int]] = []  # (sequence, first package)
         for s, seq in enumerate(self.sequences):
-            k = _frames_per_package(seq.label_rate_hz, frame_rate_hz)
+            k = _frames_per_package(seq.label_rate_hz, frame_rate_hz, seq.render_path)
             seq.k = k
             if self.crop_size is not None and (self.crop_size[0] > seq.height or self.crop_size[1] > seq.width):
-                raise ValueError(f"crop {self.crop_size} larger than the {seq.height}x{seq.width} frames of {seq.key}")
+                raise ConfigError(f"{seq.render_path}: its {seq.width}x{seq.height} frames are smaller than the crop "
+                                  f"{self.crop_size[1]}x{self.crop_size[0]} (WxH); pass a smaller crop, or use a dataset "
+                                  "rendered larger")
             num_packages = (len(seq.label_t_us) - 1) // k
             if num_packages >= sequence_length:
                 self.index += [(s, p) for p in range(0, num_packages - sequence_length + 1, step)]
@@ -208,7 +235,7 @@ class SequenceDataset(Dataset):
             "image": seq.images(frame_labels),
             "prev_image": prev,
             "depth": self.depth_encoding.encode(depth_m),
-            "valid": np.isfinite(depth_m) & (depth_m > 0),
+            "valid": depth_m > 0,
         }
         rng = np.random.default_rng((self.seed, self.epoch, i))
         size = self.crop_size or (seq.height, seq.width)
@@ -255,7 +282,7 @@ class StreamDataset(Dataset):
     ) -> None:
         self.sequence = _Sequence(Path(root), key)
         self.key = key
-        self.k = _frames_per_package(self.sequence.label_rate_hz, frame_rate_hz)
+        self.k = _frames_per_package(self.sequence.label_rate_hz, frame_rate_hz, self.sequence.render_path)
         self.num_bins = num_bins
         self.window_events = window_events
         self.depth_encoding = depth_encoding
@@ -276,7 +303,7 @@ class StreamDataset(Dataset):
             "has_image": has_image,
             "image": torch.from_numpy(seq.images(np.array([j]))[0] if has_image else np.zeros((1, seq.height, seq.width), np.float32)),
             "depth": torch.from_numpy(self.depth_encoding.encode(depth_m)),
-            "valid": torch.from_numpy(np.isfinite(depth_m) & (depth_m > 0)),
+            "valid": torch.from_numpy(depth_m > 0),
             "index_since_frame": (j % self.k),
         }
         if self.window_events:

@@ -7,7 +7,9 @@ import csv
 import dataclasses
 import importlib.util
 import json
+import os
 import re
+import shutil
 import sys
 
 import pytest
@@ -17,6 +19,7 @@ from click.testing import CliRunner
 from benchmark.cli import main
 from benchmark.profiles import MODEL_NAMES, PROFILES
 from benchmark.train import model_dir, train_model
+from test_tools_common import tmpfs
 
 SMOKE = PROFILES["smoke"]
 
@@ -107,6 +110,8 @@ def test_resume_gives_the_same_final_checkpoint(smoke_run, tmp_path, name):
     assert interrupted["interrupted"]
     assert torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)["iteration"] == 2
     train_model(name, profile, data, tmp_path / "b", seed=3, progress=False)  # resumes from iteration 2
+    history = [(model_dir(tmp_path / run, name) / "history.jsonl").read_text().splitlines() for run in ("a", "b")]
+    assert history[0] == history[1] and [json.loads(line)["iteration"] for line in history[1]] == [1, 2, 3, 4, 5]
     a = torch.load(model_dir(tmp_path / "a", name) / "last.pt", weights_only=True)
     b = torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)
     assert a["iteration"] == b["iteration"] == 5
@@ -222,3 +227,67 @@ def test_stage_error_is_one_line(tmp_path):
     result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(tmp_path / "r")])
     assert result.exit_code == 1 and result.exception is not None and isinstance(result.exception, SystemExit)
     assert result.output.strip().splitlines() == [f"Error: {data / 'dataset.json'}: not an eventsim manifest (expected format 'eventsim-dataset/1')"]
+
+
+def _free_bytes(folder) -> int:
+    st = os.statvfs(folder)
+    return st.f_bavail * st.f_frsize
+
+
+def _no_temporary_files(folder) -> bool:
+    return not [p for p in folder.rglob(".*") if p.is_file()]
+
+
+def test_full_disk_while_training_is_one_line_and_leaves_no_partial_checkpoint(smoke_run, tmp_path):
+    data, _ = smoke_run
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    with tmpfs(disk, "size=1m"):  # i's best.pt (0.7 MB) fits, its last.pt (2 MB) does not
+        result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(disk / "run"), "--models", "i"])
+        out = model_dir(disk / "run", "i")
+        files = sorted(p.name for p in out.iterdir())
+        clean = _no_temporary_files(disk)
+    assert result.exit_code == 1 and isinstance(result.exception, SystemExit) and "Traceback" not in result.output
+    assert result.output.rstrip().splitlines()[-1] == (f"Error: {out / 'last.pt'}: no space left on device: free some space (or choose "
+                                                       "a folder on another disk), then rerun the same command; what was finished is kept")
+    assert files == ["best.pt", "history.jsonl"] and clean
+
+
+def test_full_disk_while_writing_the_report_leaves_whole_files(smoke_run, tmp_path):
+    data, run = smoke_run
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    with tmpfs(disk, "size=6m"):
+        shutil.copytree(model_dir(run, "i"), model_dir(disk / "run", "i"))
+        (disk / "filler").write_bytes(b"\0" * (_free_bytes(disk) - 20_000))  # room for the text files, not the figures
+        result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(disk / "run"), "--models", "i"])
+        written = {p.name: p.read_bytes() for p in (disk / "run").iterdir() if p.is_file()}
+        clean = _no_temporary_files(disk)
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    line = result.output.rstrip().splitlines()[-1]
+    assert re.fullmatch(rf"Error: {re.escape(str(disk / 'run'))}/\S+: no space left on device: free some space .*what was finished is kept", line), line
+    assert clean and written, written.keys()
+    for name, content in written.items():  # whatever was written is whole
+        if name.endswith(".png"):
+            assert content.endswith(b"IEND\xaeB`\x82"), name
+        if name == "results.json":
+            assert json.loads(content)["config"]["models"] == ["i"]
+
+
+def test_damaged_depth_is_refused_with_or_without_verification(smoke_run, tmp_path):
+    import zarr
+
+    data, run = smoke_run
+    shutil.copytree(data, tmp_path / "data")
+    zarr.open_array(str(tmp_path / "data" / "town05" / "seq_0001" / "render.zarr" / "depth"), mode="r+")[10, 3, 4] = float("nan")
+    args = ["run", "--profile", "smoke", "--data", str(tmp_path / "data"), "--models", "i"]
+    result = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "new")])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert re.search(r"town05/seq_0001/render.zarr: (size|sha256) differs from its record in dataset.json", result.output)
+    assert "delete the folders of those sequences (town05/seq_0001)" in result.output
+    assert not (tmp_path / "new").exists()  # refused in the data stage, before training
+    shutil.copytree(run, tmp_path / "run")  # i is trained: unverified, the damage meets the evaluation
+    result = CliRunner().invoke(main, [*args, "--out", str(tmp_path / "run"), "--no-verify"])
+    assert result.exit_code == 1 and "Traceback" not in result.output
+    assert result.output.rstrip().splitlines()[-1].startswith(
+        f"Error: {tmp_path / 'data' / 'town05' / 'seq_0001' / 'render.zarr'}: depth label 10 holds NaN or Inf")

@@ -1,4 +1,6 @@
-"""How a training batch is fed to each model: the state a sample starts from."""
+"""How a training batch is fed to each model (the state a sample starts from), and the history a resume leaves."""
+
+import json
 
 import pytest
 import torch
@@ -31,3 +33,15 @@ def test_the_other_models_start_from_zeros(name, grids):
     with torch.no_grad():
         expected, _ = model(batch["events"], batch["image"], None)
         assert torch.equal(run_model(model, batch), expected)
+
+
+def test_resume_cuts_the_history_back_to_the_checkpoint(tmp_path):
+    from benchmark.train import _trim_history
+
+    path = tmp_path / "history.jsonl"
+    lines = [json.dumps({"iteration": i, "loss": 1.0 / i}) + "\n" for i in range(1, 5)]
+    path.write_text("".join(lines) + '{"iteration": 5, "lo')  # killed while writing iteration 5
+    _trim_history(path, 2)
+    assert path.read_text() == "".join(lines[:2])
+    _trim_history(path, 0)
+    assert path.read_text() == "" and not list(tmp_path.glob(".*"))

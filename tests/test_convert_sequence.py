@@ -109,9 +109,9 @@ def test_foreign_render(tmp_path):
 
 
 def test_config_validation():
-    with pytest.raises(ConfigError, match="threshold_range"):
+    with pytest.raises(ConfigError, match="--threshold-range .* swap them"):
         ConvertConfig(threshold_range=(0.3, 0.2))
-    with pytest.raises(ConfigError, match="refractory_us"):
+    with pytest.raises(ConfigError, match="--refractory-us"):
         ConvertConfig(refractory_us=-1)
     cfg = ConvertConfig(threshold_sigma=0.03)
     assert ConvertConfig.from_dict(cfg.to_dict()) == cfg
@@ -150,3 +150,11 @@ def test_cli_missing_folder_is_one_clear_error(tmp_path):
 
     res = CliRunner().invoke(main, ["convert", str(tmp_path / "nope")])
     assert res.exit_code == 2 and "nope: no such dataset folder" in res.output
+
+
+def test_cli_data_that_is_a_file(tmp_path):
+    from eventsim.convert import convert_dataset
+
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(FormatError, match="f: a file, not a dataset folder"):
+        convert_dataset(tmp_path / "f", ConvertConfig())

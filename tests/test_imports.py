@@ -128,9 +128,10 @@ def test_scenes_errors_are_eventsims_user_errors():
 
     @group.command()
     def bug() -> None:
-        raise RuntimeError("a bug keeps its traceback")
+        raise RuntimeError("an unexpected failure")
 
     result = CliRunner().invoke(group, ["world"])
     assert (result.exit_code, result.output) == (2, "error: camera width 0: must be >= 1\n")
     result = CliRunner().invoke(group, ["bug"])
-    assert result.exit_code == 1 and isinstance(result.exception, RuntimeError)
+    # A bug is one line too, saying it is one (`eventsim --debug` shows the traceback).
+    assert result.exit_code == 1 and "internal error (RuntimeError: an unexpected failure); this is a bug in eventsim" in result.output

@@ -167,3 +167,23 @@ def test_training_step_from_dataset(data_root, name):
     loss.backward()
     optimizer.step()
     assert torch.isfinite(loss) and loss.item() > 0
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_nan_or_inf_depth_is_refused(tmp_path, bad):
+    import zarr
+
+    from eventsim.errors import FormatError
+
+    key = "town05/seq_0000"
+    _write_sequence(tmp_path, key, 0)
+    save_manifest(tmp_path, {"format": MANIFEST_FORMAT, "configs": {}, "sequences": {key: {"split": "test", "files": {}}}})
+    zarr.open_array(str(tmp_path / key / "render.zarr" / "depth"), mode="r+")[10, 3, 4] = bad  # a frame label (K = 5)
+    stream = StreamDataset(tmp_path, key)
+    assert torch.isfinite(stream[8]["depth"]).all()  # label 9: untouched
+    message = r"render.zarr: depth label 10 holds NaN or Inf .*`eventsim render --overwrite`"
+    with pytest.raises(FormatError, match=message):
+        stream[9]  # grid 10, scored against label 10
+    samples = SequenceDataset(tmp_path, "test", sequence_length=2, step=1, crop_size=None, hflip=False)
+    with pytest.raises(FormatError, match=message):
+        samples[0]  # frames at labels 5 and 10

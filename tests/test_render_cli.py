@@ -25,7 +25,7 @@ def test_unknown_town_names_the_valid_ones(tmp_path):
 @pytest.mark.parametrize("seconds", ["0", "-1"])
 def test_non_positive_duration(tmp_path, seconds):
     res = _run("--town", "1", "--seconds", seconds, "--out", str(tmp_path / "d"))
-    assert res.exit_code == 2 and "--seconds must be > 0" in res.output
+    assert res.exit_code == 2 and "--seconds must be a number in (0, 3600] s" in res.output
     assert not (tmp_path / "d").exists()
 
 
@@ -60,8 +60,18 @@ def test_no_gl_names_the_packages(tmp_path, monkeypatch):
     assert not list((tmp_path / "d").glob("town*"))
 
 
-@pytest.mark.parametrize("sequences, first", [(0, 0), (1, -1)])
-def test_library_call_checks_what_the_options_check(tmp_path, sequences, first):
-    with pytest.raises(ConfigError, match="sequences >= 1"):
+@pytest.mark.parametrize("sequences, first, option", [(0, 0, "--sequences"), (1, -1, "--first"), (2, 9999, "--first 9999 with --sequences 2")])
+def test_library_call_checks_what_the_options_check(tmp_path, sequences, first, option):
+    with pytest.raises(ConfigError, match=option):
         render_dataset(RenderConfig(), tmp_path / "d", town=1, sequences=sequences, first=first)
     assert not (tmp_path / "d").exists()
+
+
+def test_out_that_is_a_file(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    res = _run("--town", "1", "--out", str(blocker))
+    assert res.exit_code == 2 and "is a file" in res.output
+    with pytest.raises(ConfigError, match="a_file: a file, not a folder: choose another --out"):
+        render_dataset(RenderConfig(), blocker, town=1)
+    assert blocker.read_text() == "x"

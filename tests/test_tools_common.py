@@ -1,8 +1,17 @@
-"""Synthetic datasets for the dataset-tool tests: a few tiny sequences written through the real writers."""
+"""Synthetic datasets for the dataset-tool tests: a few tiny sequences written through the real writers,
+and the helpers those tests share (running the command line, snapshots of folders, a read-only folder)."""
 
+import os
+import shutil
+import subprocess
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from eventsim.cli import main
 
 from eventsim.formats.events_h5 import write_events
 from eventsim.formats.manifest import load_manifest, record_file, save_manifest, sequence_key
@@ -74,10 +83,81 @@ def make_dataset(root: Path) -> dict:
     return out
 
 
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory):
+    """A module's own :func:`make_dataset`, never changed (tests change the copy ``data``)."""
+    root = tmp_path_factory.mktemp("pristine") / "DATA"
+    make_dataset(root)
+    return root
+
+
+@pytest.fixture
+def data(pristine, tmp_path):
+    """A fresh copy of ``pristine`` at ``tmp_path / "DATA"``, to damage."""
+    root = tmp_path / "DATA"
+    shutil.copytree(pristine, root)
+    return root
+
+
+def flip_a_byte(path: Path) -> None:
+    """Flip one byte in the middle of file ``path``, or of the largest chunk of a zarr array folder ``path``."""
+    if path.is_dir():
+        path = max((p for p in path.rglob("*") if p.is_file() and p.name != "zarr.json"), key=lambda p: p.stat().st_size)
+    raw = bytearray(path.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    path.write_bytes(bytes(raw))
+
+
+def run_cli(*args: object) -> tuple[int, str]:
+    """``eventsim ARGS`` through the click group: (exit status, stdout and stderr); fails on a traceback or a ``PosixPath(...)``."""
+    result = CliRunner().invoke(main, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), repr(result.exception)
+    assert "Traceback" not in result.output and "PosixPath" not in result.output, result.output
+    return result.exit_code, result.output
+
+
+def snapshot(folder: Path) -> dict[str, object]:
+    """Every entry under ``folder`` (links not followed): a file's bytes, a link's target, a folder's marker."""
+    out: dict[str, object] = {}
+    for dirpath, dirs, files in os.walk(folder):
+        for name in (*dirs, *files):
+            path = Path(dirpath) / name
+            rel = path.relative_to(folder).as_posix()
+            out[rel] = ("link", os.readlink(path)) if path.is_symlink() else ("dir",) if path.is_dir() else path.read_bytes()
+    return out
+
+
+@contextmanager
+def tmpfs(folder: Path, options: str):
+    """A tmpfs mounted on ``folder`` for the block, e.g. a full disk (``size=256k``); skips the test unless root and mount works."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)], capture_output=True).returncode:
+        pytest.skip("mount -t tmpfs failed")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=True)
+
+
+@contextmanager
+def read_only(folder: Path):
+    """``folder`` (empty) made read-only for the block: a read-only tmpfs when root (who ignores permissions), else mode 0o555."""
+    if os.geteuid() == 0:
+        with tmpfs(folder, "ro,size=64k"):
+            yield folder
+        return
+    folder.chmod(0o555)
+    try:
+        yield folder
+    finally:
+        folder.chmod(0o755)
+
+
 def test_sequence_keys_round_trip_through_the_manifest_module():
     from eventsim.formats.manifest import parse_sequence_key, sequence_key
 
     assert parse_sequence_key(sequence_key(5, 12)) == (5, 12)
     assert parse_sequence_key(sequence_key(1, 0)) == (1, 0)
-    for bad in ("town1/seq_0000", "town01/seq_000", "town01/seq_0000/x", "town01\\seq_0000"):
+    for bad in ("town1/seq_0000", "town01/seq_000", "town01/seq_0000/x", "town01\\seq_0000", "town01/seq_0000\n", "town\u0661\u0662/seq_0000"):
         assert parse_sequence_key(bad) is None

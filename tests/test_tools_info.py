@@ -7,7 +7,7 @@ from click.testing import CliRunner
 
 from eventsim.cli import main
 from eventsim.tools.info import dataset_info, format_info
-from test_tools_common import H, W, make_dataset, write_sequence
+from test_tools_common import H, W, make_dataset, run_cli, write_sequence
 
 
 def test_info_json_and_summary(tmp_path):
@@ -37,3 +37,15 @@ def test_a_town_the_world_does_not_know_has_no_split(tmp_path):
     info = dataset_info(root)
     assert {s["key"]: s["split"] for s in info["sequences"]} == {"town01/seq_0000": "train", "town04/seq_0000": None}
     assert "None   1 sequences (town04: 1)" in format_info(info)
+
+
+def test_info_exits_1_when_a_sequence_is_unreadable_and_still_prints_the_rest(tmp_path):
+    root = tmp_path / "DATA"
+    make_dataset(root)
+    shutil.rmtree(root / "town05/seq_0000/render.zarr/t_us")
+    code, out = run_cli("info", root)
+    assert code == 1, out
+    assert "town01/seq_0000 [train]" in out and "town05/seq_0000: unreadable:" in out and "array 't_us' is missing" in out
+    assert f"1 sequence(s) of {root} cannot be read; `eventsim validate {root}` lists every problem" in out
+    code, out = run_cli("info", "--json", root)
+    assert code == 1 and "town05/seq_0000" in out

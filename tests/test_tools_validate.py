@@ -1,6 +1,7 @@
 """`eventsim validate` on fresh synthetic data and on deliberately damaged copies."""
 
 import shutil
+from pathlib import Path
 
 import h5py
 import hdf5plugin  # noqa: F401
@@ -13,23 +14,9 @@ from eventsim.cli import main
 from eventsim.errors import FormatError
 from eventsim.formats.checks import OrderViolation, order_violation
 from eventsim.tools.validate import validate_dataset
-from test_tools_common import make_dataset
+from test_tools_common import data, flip_a_byte, pristine  # noqa: F401 (fixtures)
 
 SEQ = "town01/seq_0001"
-
-
-@pytest.fixture(scope="module")
-def pristine(tmp_path_factory):
-    root = tmp_path_factory.mktemp("pristine") / "DATA"
-    make_dataset(root)
-    return root
-
-
-@pytest.fixture
-def data(pristine, tmp_path):
-    root = tmp_path / "DATA"
-    shutil.copytree(pristine, root)
-    return root
 
 
 def _validate(root):
@@ -44,10 +31,7 @@ def test_fresh_dataset_passes(pristine):
 
 
 def test_flipped_byte_in_a_zarr_chunk(data):
-    chunk = max((p for p in (data / SEQ / "render.zarr" / "intensity").rglob("*") if p.is_file() and p.name != "zarr.json"), key=lambda p: p.stat().st_size)
-    raw = bytearray(chunk.read_bytes())
-    raw[len(raw) // 2] ^= 0xFF
-    chunk.write_bytes(bytes(raw))
+    flip_a_byte(data / SEQ / "render.zarr" / "intensity")
     code, out = _validate(data)
     assert code == 1
     assert f"{data / SEQ / 'render.zarr'}: sha256" in out and "content changed" in out
@@ -141,3 +125,64 @@ def test_order_violation_indexes_the_chunk_and_does_not_wrap_unsigned():
     assert order_violation(np.array([3, 2, 4], np.uint32), strict=False) == OrderViolation(1, 1, 3, 2)  # uint32 2 - 3 is 2^32 - 1
     assert order_violation(np.array([3, 3, 4], np.uint32), strict=False) is None
     assert order_violation(np.array([1.0, np.nan, 2.0])).count == 2
+
+
+# --- nothing outside the dataset is opened or hashed
+
+
+@pytest.fixture
+def opened(monkeypatch):
+    """Every path validate hashes or opens, recorded (resolved)."""
+    import eventsim.tools.validate as v
+
+    paths = []
+    for name in ("file_digest", "open_render_group", "open_events_file"):
+        real = getattr(v, name)
+
+        def spy(path, *args, _real=real, **kwargs):
+            paths.append(Path(path).resolve())
+            return _real(path, *args, **kwargs)
+
+        monkeypatch.setattr(v, name, spy)
+    return paths
+
+
+def _outside(paths, root):
+    return [p for p in paths if p != root.resolve() and root.resolve() not in p.parents]
+
+
+@pytest.mark.parametrize("what", ["events.h5", "render.zarr", "sequence", "chunk"])
+def test_a_symlink_out_of_the_dataset_is_reported_and_not_followed(data, tmp_path, opened, what):
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    link = {"events.h5": data / SEQ / "events.h5", "render.zarr": data / SEQ / "render.zarr", "sequence": data / SEQ,
+            "chunk": data / SEQ / "render.zarr" / "depth" / "c" / "0" / "0" / "0"}[what]
+    target = outside / link.name
+    shutil.move(link, target)
+    link.symlink_to(target)
+    problems = [str(p) for p in validate_dataset(data)]
+    assert f"{link}: symbolic link to {target}, outside the dataset folder; not followed (copy what it points to into the dataset)" in problems, problems
+    assert _outside(opened, data) == []
+    assert any(str(p).startswith(str(data.resolve() / "town05/seq_0001")) for p in opened)  # the other sequences are still checked
+
+
+def test_manifest_paths_out_of_the_dataset_are_not_opened(data, tmp_path, opened):
+    import json
+
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    (secret / "events.h5").write_bytes(b"not yours")
+    manifest = json.loads((data / "dataset.json").read_text())
+    manifest["sequences"]["../secret"] = {"files": {"events.h5": {"size": 9, "sha256": "0" * 64}}}
+    manifest["sequences"][SEQ]["files"]["../../../secret/events.h5"] = {"size": 9, "sha256": "0" * 64}
+    (data / "dataset.json").write_text(json.dumps(manifest))
+    code, out = _validate(data)
+    assert code == 1
+    assert "sequence key '../secret' is not of the form townNN/seq_NNNN" in out and "is not a plain file name" in out
+    assert _outside(opened, data) == []
+
+
+def test_symlinks_inside_the_dataset_are_fine(data, opened):
+    (data / "town09").symlink_to(data / "town01")  # leads to a folder inside: not a problem of confinement
+    problems = [str(p) for p in validate_dataset(data)]
+    assert not any("outside the dataset folder" in p for p in problems), problems

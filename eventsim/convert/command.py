@@ -13,19 +13,20 @@ __all__ = ["convert"]
 
 @click.command("convert")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path), default="DATA")
-@click.option("--threshold-range", nargs=2, type=float, default=(0.15, 0.25), show_default=True, help="Range of the per-sequence contrast threshold C (log units).")
+@click.option("--threshold-range", nargs=2, type=float, default=(0.15, 0.25), show_default=True, help="Range LOW HIGH of the per-sequence contrast threshold C, within [0.01, 5] (log units).")
 @click.option("--separate-polarities", is_flag=True, help="Draw C+ and C- independently from the range.")
-@click.option("--refractory-us", type=click.IntRange(min=0), default=100, show_default=True, help="Refractory period in microseconds.")
-@click.option("--log-eps", type=float, default=1e-3, show_default=True, help="L = log(I/255 + eps).")
-@click.option("--threshold-sigma", type=float, default=0.0, show_default=True, help="Fixed-pattern per-pixel threshold mismatch (std, log units).")
-@click.option("--shot-noise-hz", type=float, default=0.0, show_default=True, help="Shot-noise events per pixel per second.")
-@click.option("--leak-hz", type=float, default=0.0, show_default=True, help="Leak (ON) events per pixel per second.")
-@click.option("--hot-pixel-fraction", type=float, default=0.0, show_default=True, help="Fraction of hot pixels.")
-@click.option("--hot-pixel-hz", type=float, default=0.0, show_default=True, help="Event rate of each hot pixel.")
-@click.option("--seed", type=int, default=None, help="Master seed [default: dataset.json's master_seed, else 0].")
+@click.option("--refractory-us", type=click.IntRange(min=0), default=100, show_default=True, help="Refractory period in microseconds, up to 1000000.")
+@click.option("--log-eps", type=float, default=1e-3, show_default=True, help="L = log(I/255 + eps); eps in (0, 1].")
+@click.option("--threshold-sigma", type=float, default=0.0, show_default=True, help="Fixed-pattern per-pixel threshold mismatch (std, log units, up to 5).")
+@click.option("--shot-noise-hz", type=float, default=0.0, show_default=True, help="Shot-noise events per pixel per second, up to 1000.")
+@click.option("--leak-hz", type=float, default=0.0, show_default=True, help="Leak (ON) events per pixel per second, up to 1000.")
+@click.option("--hot-pixel-fraction", type=float, default=0.0, show_default=True, help="Fraction of hot pixels, 0 to 1.")
+@click.option("--hot-pixel-hz", type=float, default=0.0, show_default=True, help="Event rate of each hot pixel, Hz, up to 1000.")
+@click.option("--seed", type=int, default=None, help="Master seed, 0 to 2^63 - 1 [default: dataset.json's master_seed, else 0].")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences converted in parallel.")
 @click.option("--overwrite", is_flag=True, help="Convert again even where events.h5 is up to date.")
 @click.option("--dry-run", is_flag=True, help="List what would be converted and stop.")
+@click.option("--no-verify", is_flag=True, help="Skip checking render.zarr and up-to-date events.h5 files against their sha256 in dataset.json.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); DATA must be on a file system every node shares (docs/SCALING.md).")
 def convert(
     data: Path,
@@ -42,6 +43,7 @@ def convert(
     workers: int,
     overwrite: bool,
     dry_run: bool,
+    no_verify: bool,
     ray_address: str | None,
 ) -> None:
     """Convert every sequence of DATA that has a render.zarr and no up-to-date events.h5."""
@@ -57,7 +59,7 @@ def convert(
         hot_pixel_rate_hz=hot_pixel_hz,
     )
     summary = convert_dataset(data, config, master_seed=seed, workers=workers, overwrite=overwrite, dry_run=dry_run,
-                              ray_address=ray_address)
+                              verify=not no_verify, ray_address=ray_address)
     if dry_run:
         for key in summary.converted:
             click.echo(data / key / EVENTS_NAME)

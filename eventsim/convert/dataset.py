@@ -2,30 +2,36 @@
 
 :func:`convert_dataset` converts only what is stale: an events.h5 is up to date when it was made
 from this render (its sha256), with these settings and this seed; a killed run resumes, and
-``dataset.json`` is saved after every finished sequence. The per-sequence work is
-:func:`eventsim.convert.sequence.convert_sequence`, run in this process, in a pool of worker
-processes, or as Ray tasks (:mod:`eventsim.parallel`).
+``dataset.json`` is saved after every finished sequence. What it reads is verified against
+dataset.json first (render.zarr before converting it, events.h5 before trusting it as up to
+date), so a file damaged after it was written never passes into the events. A broken sequence does
+not stop the others. The per-sequence work is :func:`eventsim.convert.sequence.convert_sequence`,
+run in this process, in a pool of worker processes, or as Ray tasks (:mod:`eventsim.parallel`).
 """
 
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 from eventsim.convert.config import ConvertConfig
 from eventsim.convert.sequence import convert_sequence
-from eventsim.errors import FormatError
+from eventsim.errors import USER_ERRORS, FormatError, SequenceErrors
+from eventsim.formats.checks import check_writable
 from eventsim.formats.events_h5 import EVENTS_NAME, EventsReader
-from eventsim.formats.manifest import file_digest, load_manifest, record_file, record_unlisted, save_manifest, sequence_key
+from eventsim.formats.manifest import (MANIFEST_NAME, file_digest, load_manifest, record_file, record_unlisted, save_manifest,
+                                       sequence_key, verify_recorded)
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from eventsim.parallel import run_tasks
-from eventsim.seeds import STAGE_CONVERT, sequence_seed
+from eventsim.seeds import STAGE_CONVERT, check_master_seed, sequence_seed
 
 __all__ = ["convert_dataset", "ConvertSummary"]
 
 log = logging.getLogger(__name__)
+
+_RENDER_AGAIN = "render it again (the same `eventsim render` command with --overwrite)"
 
 
 @dataclass(frozen=True)
@@ -38,13 +44,48 @@ class ConvertSummary:
     master_seed: int  # the seed the sequences' seeds derive from
 
 
+@dataclass
+class _Plan:
+    tasks: list[dict[str, Any]] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)  # sequence keys
+    frames: int = 0  # of the tasks
+    failures: dict[str, str] = field(default_factory=dict)  # sequence key -> message
+
+
 def _convert_task(progress: Any, render_path: str, events_path: str, config: dict[str, Any], seed: int, source_sha256: str) -> dict[str, Any]:
     # Module level and plain arguments: pickled to spawn workers.
     return convert_sequence(Path(render_path), Path(events_path), config=ConvertConfig.from_dict(config), seed=seed, progress=progress, source_sha256=source_sha256)
 
 
-def _up_to_date(events_path: Path, config: ConvertConfig, seed: int, source_sha256: str) -> bool:
-    """Whether events.h5 exists and was made from this render with these settings and seed."""
+def _recorded(manifest: dict[str, Any], key: str, name: str) -> dict[str, Any] | None:
+    return manifest["sequences"].get(key, {}).get("files", {}).get(name)
+
+
+def _source_digest(manifest: dict[str, Any], data: Path, key: str, verify: bool) -> str:
+    """The sha256 of ``key``'s render.zarr that its events are made from: the recorded one, verified unless not ``verify``.
+
+    A render.zarr that dataset.json does not list (a render stopped between the store's rename and
+    the manifest's save, or a folder copied without its manifest) cannot be verified: it is
+    converted with its digest computed here, and a rerun of the same ``eventsim render`` records it.
+    """
+    recorded = _recorded(manifest, key, RENDER_NAME)
+    if recorded is None:
+        log.warning("%s: not recorded in %s, so not verified; the same `eventsim render` command run again records it",
+                    data / key / RENDER_NAME, MANIFEST_NAME)
+        return file_digest(data / key / RENDER_NAME)["sha256"]
+    if verify:
+        verify_recorded(manifest, data, key, RENDER_NAME)
+    return recorded["sha256"]
+
+
+def _up_to_date(manifest: dict[str, Any], data: Path, key: str, config: ConvertConfig, seed: int, source_sha256: str,
+                verify: bool) -> bool:
+    """Whether events.h5 exists, was made from this render with these settings and seed, and (``verify``) matches its record.
+
+    One not yet recorded is trusted on its attributes: a run stopped between its rename and the
+    manifest's save leaves such a file, complete, and :func:`record_unlisted` records it.
+    """
+    events_path = data / key / EVENTS_NAME
     if not events_path.exists():
         return False
     try:
@@ -53,11 +94,17 @@ def _up_to_date(events_path: Path, config: ConvertConfig, seed: int, source_sha2
     except FormatError as exc:
         log.warning("%s; converting again", exc)
         return False
-    return (
-        attrs.get("source_sha256") == source_sha256
-        and attrs.get("seed") == seed
-        and attrs.get("config_json") == json.dumps(config.output_dict(), sort_keys=True)
-    )
+    if not (attrs.get("source_sha256") == source_sha256 and attrs.get("seed") == seed
+            and attrs.get("config_json") == json.dumps(config.output_dict(), sort_keys=True)):
+        return False
+    if verify and _recorded(manifest, key, EVENTS_NAME) is not None:
+        try:
+            verify_recorded(manifest, data, key, EVENTS_NAME)
+        except FormatError:
+            log.warning("%s: differs from its record in %s (changed or damaged since it was written): converting again",
+                        events_path, MANIFEST_NAME)
+            return False
+    return True
 
 
 def _events_entry(data: Path, key: str) -> dict[str, Any]:
@@ -70,31 +117,60 @@ def _events_entry(data: Path, key: str) -> dict[str, Any]:
     return {"town": int(root.attrs["town"]), "index": int(root.attrs["sequence"]), "convert": summary}
 
 
-def _plan_conversions(data: Path, config: ConvertConfig, master_seed: int, overwrite: bool) -> tuple[list[dict[str, Any]], list[str], int]:
-    """The tasks to run, the sequence keys already up to date, and the frames to convert."""
-    manifest = load_manifest(data)
-    tasks, skipped, frames = [], [], 0
-    for render_path in sorted(data.glob(f"town*/seq_*/{RENDER_NAME}")):
+def _plan_sequence(data: Path, manifest: dict[str, Any], render_path: Path, config: ConvertConfig, master_seed: int,
+                   overwrite: bool, verify: bool) -> tuple[dict[str, Any] | None, int]:
+    """The task that converts ``render_path``'s sequence (None: its events.h5 is up to date), and its frame count.
+
+    Raises:
+        FormatError: the sequence cannot be converted (render.zarr unreadable, in the wrong folder,
+            or changed since it was recorded; events.h5 a folder); the message says the fix.
+    """
+    try:
         root = open_render(render_path)
+    except FormatError as exc:
+        raise FormatError(f"{exc}; {_RENDER_AGAIN}") from None
+    try:
+        town, index = int(root.attrs["town"]), int(root.attrs["sequence"])
+    except (KeyError, TypeError, ValueError):
+        raise FormatError(f"{render_path}: attributes 'town' and 'sequence' must be integers; {_RENDER_AGAIN}") from None
+    key = sequence_key(town, index)
+    if render_path.parent != data / key:
+        raise FormatError(f"{render_path}: attributes say town {town} sequence {index}, folder should be {data / key}")
+    digest = _source_digest(manifest, data, key, verify)
+    seed = sequence_seed(master_seed, town, index, stage=STAGE_CONVERT)
+    events_path = render_path.parent / EVENTS_NAME
+    if events_path.is_dir():
+        raise FormatError(f"{events_path}: a folder, not an events file: move it away, then rerun")
+    if not overwrite and _up_to_date(manifest, data, key, config, seed, digest, verify):
+        return None, 0
+    task = {"render_path": str(render_path), "events_path": str(events_path), "config": config.to_dict(), "seed": seed,
+            "source_sha256": digest}
+    return task, int(root["intensity"].shape[0])
+
+
+def _plan_conversions(data: Path, manifest: dict[str, Any], config: ConvertConfig, master_seed: int, overwrite: bool,
+                      verify: bool) -> _Plan:
+    """The tasks to run, the sequences already up to date, the frames to convert, and the broken sequences."""
+    plan = _Plan()
+    found = set()
+    for render_path in sorted(data.glob(f"town*/seq_*/{RENDER_NAME}")):
+        key = render_path.parent.relative_to(data).as_posix()
+        found.add(key)
         try:
-            town, index = int(root.attrs["town"]), int(root.attrs["sequence"])
-        except (KeyError, TypeError, ValueError):
-            raise FormatError(f"{render_path}: attributes 'town' and 'sequence' must be integers") from None
-        key = sequence_key(town, index)
-        if render_path.parent != data / key:
-            raise FormatError(f"{render_path}: attributes say town {town} sequence {index}, folder should be {data / key}")
-        recorded = manifest["sequences"].get(key, {}).get("files", {}).get(RENDER_NAME, {}).get("sha256")
-        digest = recorded or file_digest(render_path)["sha256"]
-        seed = sequence_seed(master_seed, town, index, stage=STAGE_CONVERT)
-        events_path = render_path.parent / EVENTS_NAME
-        if not overwrite and _up_to_date(events_path, config, seed, digest):
-            skipped.append(key)
+            task, n_frames = _plan_sequence(data, manifest, render_path, config, master_seed, overwrite, verify)
+        except FormatError as exc:
+            plan.failures[key] = str(exc)
             continue
-        tasks.append(
-            {"render_path": str(render_path), "events_path": str(events_path), "config": config.to_dict(), "seed": seed, "source_sha256": digest}
-        )
-        frames += int(root["intensity"].shape[0])
-    return tasks, skipped, frames
+        if task is None:
+            plan.skipped.append(key)
+        else:
+            plan.tasks.append(task)
+            plan.frames += n_frames
+    for key in sorted(manifest["sequences"]):
+        if key not in found and _recorded(manifest, key, RENDER_NAME) is not None:
+            plan.failures[key] = (f"{data / key / RENDER_NAME}: listed in {MANIFEST_NAME} but missing (moved or deleted?); "
+                                  f"put it back, or {_RENDER_AGAIN}")
+    return plan
 
 
 def _task_key(data: Path, task: dict[str, Any]) -> str:
@@ -109,46 +185,74 @@ def convert_dataset(
     workers: int = 1,
     overwrite: bool = False,
     dry_run: bool = False,
+    verify: bool = True,
     ray_address: str | None = None,
     progress: bool = True,
 ) -> ConvertSummary:
     """Convert every sequence of the dataset folder ``data`` that has a render.zarr and no up-to-date events.h5.
 
     Each sequence's seed derives from (``master_seed``, town, index), so the bytes do not depend on
-    ``workers`` or the executor.
+    ``workers`` or the executor. A broken sequence does not stop the others: they are converted,
+    then :class:`~eventsim.errors.SequenceErrors` lists every failure.
 
     Args:
         data: the dataset folder (``eventsim render``'s ``--out``, :func:`eventsim.render.render_dataset`'s ``out``).
         config: the event model and noise settings.
-        master_seed: default: dataset.json's ``master_seed`` (the render's), else 0.
+        master_seed: default: dataset.json's ``master_seed`` (the render's), else 0; in [0, 2^63).
         workers: sequences converted in parallel, one process each.
         overwrite: convert again even where events.h5 is up to date.
         dry_run: only plan: the summary lists what would be converted, and nothing is written.
+        verify: check each render.zarr, and each events.h5 about to be skipped as up to date,
+            against its size and sha256 in dataset.json: a hash of what is read anyway, about
+            500 MB/s (0.08 s for the 41 MB render.zarr of a 512x256, 1 s sequence, whose
+            conversion takes 1.1 s).
         ray_address: run the sequences as Ray tasks there ('auto', HOST:PORT or 'local'); ``data``
             must then be on a file system every node shares (docs/SCALING.md).
         progress: show a progress bar.
 
     Raises:
-        FormatError: no such folder, a foreign dataset.json, or a render.zarr in the wrong folder.
+        FormatError: no such folder, no rendered sequence in it, or a foreign dataset.json.
+        ConfigError: a bad ``master_seed``, or ``data`` is not writable.
+        SequenceErrors: some sequences failed; the others are converted (``summary`` says which).
+        OSError: the disk filled up or a folder vanished; finished sequences are kept and recorded.
     """
     data = Path(data)
+    if data.exists() and not data.is_dir():
+        raise FormatError(f"{data}: a file, not a dataset folder: give the folder `eventsim render --out` wrote")
     if not data.is_dir():
         raise FormatError(f"{data}: no such dataset folder (run `eventsim render --out {data}` first)")
     manifest = load_manifest(data)
-    master_seed = int(master_seed if master_seed is not None else manifest.get("master_seed", 0))
-    tasks, skipped, frames = _plan_conversions(data, config, master_seed, overwrite)
-    log.info("%d sequences to convert (%d frames), %d up to date", len(tasks), frames, len(skipped))
-    summary = ConvertSummary(converted=tuple(_task_key(data, t) for t in tasks), skipped=tuple(skipped), frames=frames,
-                             master_seed=master_seed)
+    master_seed = check_master_seed(master_seed if master_seed is not None else manifest.get("master_seed", 0))
+    plan = _plan_conversions(data, manifest, config, master_seed, overwrite, verify)
+    if not (plan.tasks or plan.skipped or plan.failures):
+        raise FormatError(f"{data}: no rendered sequence here (no townNN/seq_NNNN/{RENDER_NAME}): give the dataset folder, "
+                          f"or run `eventsim render --out {data}` first")
+    log.info("%d sequences to convert (%d frames), %d up to date", len(plan.tasks), plan.frames, len(plan.skipped))
+    planned = ConvertSummary(converted=tuple(_task_key(data, t) for t in plan.tasks), skipped=tuple(plan.skipped),
+                             frames=plan.frames, master_seed=master_seed)
+    total = len(plan.tasks) + len(plan.skipped) + len(plan.failures)
     if dry_run:
-        return summary
-    record_unlisted(manifest, data, skipped, EVENTS_NAME, partial(_events_entry, data))
-    if not tasks:
-        return summary
-    manifest.setdefault("configs", {})["convert"] = {**config.to_dict(), "master_seed": master_seed}
-    for task, _ in run_tasks(_convert_task, tasks, workers=workers, total_units=frames, desc="convert",
-                             ray_address=ray_address, show_progress=progress):
-        key = _task_key(data, task)
-        record_file(manifest, data, key, EVENTS_NAME, _events_entry(data, key))
-        save_manifest(data, manifest)
+        if plan.failures:
+            raise SequenceErrors(plan.failures, total=total, summary=planned)
+        return planned
+    if plan.tasks:
+        check_writable(data, "make it writable, or copy the dataset where you can write, then rerun")
+    record_unlisted(manifest, data, plan.skipped, EVENTS_NAME, partial(_events_entry, data))
+    failures = dict(plan.failures)
+    converted = set()
+    if plan.tasks:
+        manifest.setdefault("configs", {})["convert"] = {**config.to_dict(), "master_seed": master_seed}
+        for task, result in run_tasks(_convert_task, plan.tasks, workers=workers, total_units=plan.frames, desc="convert",
+                                      ray_address=ray_address, show_progress=progress, catch=USER_ERRORS):
+            key = _task_key(data, task)
+            if isinstance(result, Exception):
+                failures[key] = f"{result}; {_RENDER_AGAIN}"
+                continue
+            record_file(manifest, data, key, EVENTS_NAME, _events_entry(data, key))
+            save_manifest(data, manifest)
+            converted.add(key)
+    summary = ConvertSummary(converted=tuple(k for k in planned.converted if k in converted), skipped=planned.skipped,
+                             frames=plan.frames, master_seed=master_seed)
+    if failures:
+        raise SequenceErrors(failures, total=total, summary=summary)
     return summary

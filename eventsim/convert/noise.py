@@ -14,12 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from eventsim.convert.config import ConvertConfig
+from eventsim.convert.config import MIN_THRESHOLD, ConvertConfig
 
 __all__ = ["draw_thresholds", "threshold_pattern", "NoiseModel", "merge_sorted"]
 
-# The smallest per-pixel threshold: below it a pixel fires on quantisation steps alone (ESIM's clamp).
-MIN_THRESHOLD = 0.01
 _NOISE_STREAM = 7
 
 

@@ -1,17 +1,20 @@
-"""Schema checks shared by the formats' readers, the stages that validate their input, and ``eventsim validate``.
+"""Checks shared by the formats' readers, the stages that validate their input and output, and ``eventsim validate``.
 
 A reader stops at the first problem (:func:`check_strictly_increasing` raises); ``validate``
 collects every problem and words its own report from the same finding (:func:`order_violation`).
+A stage checks the folder it writes into before any work starts (:func:`check_writable`).
 """
 
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from eventsim.errors import FormatError
+from eventsim.errors import ConfigError, FormatError
 
-__all__ = ["OrderViolation", "order_violation", "check_strictly_increasing"]
+__all__ = ["OrderViolation", "order_violation", "check_strictly_increasing", "check_writable"]
 
 
 @dataclass(frozen=True)
@@ -50,3 +53,20 @@ def check_strictly_increasing(t: np.ndarray, where: str, name: str, *, before: i
     found = order_violation(t, before=before)
     if found is not None:
         raise FormatError(f"{where}: {name} is not strictly increasing (index {found.index}: {found.previous} -> {found.value})")
+
+
+def check_writable(folder: Path, fix: str) -> None:
+    """Create ``folder`` if missing and check that a file can be written in it; ConfigError otherwise.
+
+    Called before any work starts, so that a read-only folder, or a file where the folder should
+    be, stops a command at once rather than after its first sequence. ``fix`` ends the message.
+    """
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(f"{folder}: a file is where the folder should be: {fix}")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".write-test"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{folder}: not writable ({exc.strerror}): {fix}") from None

@@ -15,6 +15,8 @@ it appends blocks, builds ``ms_to_idx`` as it goes, writes under ``events.h5.par
 on a successful close.
 """
 
+import ctypes
+import errno
 import logging
 import os
 from pathlib import Path
@@ -54,12 +56,76 @@ _CHUNK_EVENTS = 1 << 18
 # zstd level 1 with byte shuffle: fast enough to keep up with the simulator, and DSEC's codec.
 _COMPRESSION = hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.SHUFFLE)
 _MAX_T_REL = np.iinfo(np.uint32).max
+# Disk space claimed before each write (_DiskClaim), on top of the file's size and the data of the
+# write: data handed to HDF5 earlier but still in its chunk caches (1 MiB for each of the 4
+# datasets, written out later), and metadata not yet placed in the file and Blosc's chunk headers.
+_CACHED_BOUND = 4 << 20
+_META_MARGIN = 256 << 10
+_BYTES_PER_EVENT = sum(np.dtype(dtype).itemsize for dtype in EVENT_FIELDS.values())
+_FALLOC_FL_KEEP_SIZE = 1
+# fallocate(2) answers these where a file system cannot reserve space: writes then go unreserved.
+_NO_RESERVING = {errno.EOPNOTSUPP, errno.ENOSYS, errno.ENODEV}
 
 
 def partial_path(path: Path) -> Path:
     """Where ``events.h5`` is written before it is complete."""
     path = Path(path)
     return path.with_name(path.name + ".partial")
+
+
+def _libc_fallocate() -> Any:
+    """libc's ``fallocate(fd, mode, offset, len)``, or None where there is none (not Linux)."""
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).fallocate
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = (ctypes.c_int, ctypes.c_int, ctypes.c_int64, ctypes.c_int64)
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_FALLOCATE = _libc_fallocate()
+
+
+class _DiskClaim:
+    """Disk blocks claimed for a file ahead of HDF5's writes into it, so that a full disk never fails inside HDF5.
+
+    HDF5 (2.0) does not survive a failed write: closing a dataset whose flush failed frees it
+    half-way, and the file's final close (a second ``close()``, or the interpreter's exit) flushes
+    it again and segfaults (H5D__flush_all_cb). That was ``eventsim convert`` on a full disk: exit
+    139, two h5py tracebacks, a ``.partial`` left. So before each write the writer claims the space
+    the write can take, with fallocate(2) and FALLOC_FL_KEEP_SIZE (blocks claimed, the file's size
+    and so its bytes unchanged); a full disk fails here, before HDF5 sees the data, and the partial
+    file is then closed normally and deleted. On a file system that cannot claim space, writes go
+    ahead unclaimed.
+    """
+
+    def __init__(self, path: Path):
+        self._fd = os.open(path, os.O_WRONLY)
+        self._end = 0  # bytes [0, end) are claimed
+        self._enabled = _FALLOCATE is not None
+
+    def claim(self, end: int) -> None:
+        """Claim the blocks of bytes [0, end); raise OSError ENOSPC where the disk has not that much room."""
+        if not self._enabled or end <= self._end:
+            return
+        if _FALLOCATE(self._fd, _FALLOC_FL_KEEP_SIZE, self._end, end - self._end) != 0:
+            code = ctypes.get_errno()
+            if code in _NO_RESERVING:
+                self._enabled = False
+                return
+            raise OSError(code, os.strerror(code))
+        self._end = end
+
+    def release(self) -> None:
+        """Give back the blocks claimed past the end of the file, and close it (idempotent)."""
+        if self._fd < 0:
+            return
+        try:
+            os.ftruncate(self._fd, os.fstat(self._fd).st_size)  # frees what lies past the end
+        finally:
+            os.close(self._fd)
+            self._fd = -1
 
 
 def open_events_file(path: Path) -> h5py.File:
@@ -109,12 +175,16 @@ class EventsWriter:
         self._pending: dict[str, list[np.ndarray]] = {name: [] for name in EVENT_FIELDS}
         self._n_pending = 0
         self._file: h5py.File | None = None
-        self._tmp.parent.mkdir(parents=True, exist_ok=True)
-        if self._tmp.exists():
-            self._tmp.unlink()
-        f = h5py.File(self._tmp, "w")
-        self._file = f
+        self._claim: _DiskClaim | None = None
+        self._owns_tmp = False  # whether the partial file is this writer's to delete
+        self._handed = 0  # bytes of data handed to HDF5
         try:
+            self._tmp.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp.unlink(missing_ok=True)  # a killed run's
+            self._owns_tmp = True
+            self._file = f = h5py.File(self._tmp, "w")
+            self._claim = _DiskClaim(self._tmp)
+            self._claim.claim(_META_MARGIN)
             f.attrs["format"] = EVENTS_FORMAT
             f.attrs["width"] = self.width
             f.attrs["height"] = self.height
@@ -126,9 +196,25 @@ class EventsWriter:
                 for name, dtype in EVENT_FIELDS.items()
             }
             f.create_dataset("t_offset", data=np.int64(self.t_offset_us))
+        except OSError as exc:
+            self.abort()
+            raise self._os_error(exc) from exc
         except BaseException:
             self.abort()
             raise
+
+    def _os_error(self, exc: OSError) -> OSError:
+        """``exc`` naming this file: h5py's name none, or the ``.partial`` that is deleted."""
+        return OSError(exc.errno, exc.strerror or str(exc), str(self.path))
+
+    def _claim_for(self, n_bytes: int) -> None:
+        """Claim the disk space that handing ``n_bytes`` more to HDF5 can take (see :class:`_DiskClaim`)."""
+        cached = min(self._handed, _CACHED_BOUND)
+        try:
+            self._claim.claim(self._file.id.get_filesize() + cached + n_bytes + _META_MARGIN)
+        except OSError as exc:
+            raise self._os_error(exc) from exc
+        self._handed += n_bytes
 
     def __enter__(self) -> "EventsWriter":
         return self
@@ -182,6 +268,7 @@ class EventsWriter:
         n = self._n_pending - self._n_pending % _CHUNK_EVENTS if whole_chunks else self._n_pending
         if n == 0:
             return
+        self._claim_for(n * _BYTES_PER_EVENT)
         start = self._dsets["t"].shape[0]
         for name, parts in self._pending.items():
             data = np.concatenate(parts)
@@ -212,9 +299,11 @@ class EventsWriter:
                 self._ms.append(np.full(end // 1000 + 1 - self._n_ms, self._n, np.uint64))
                 self._n_ms = end // 1000 + 1
             ms = np.concatenate(self._ms) if self._n_ms else np.zeros(1, np.uint64)
+            self._claim_for(ms.nbytes)
             self._file.create_dataset("ms_to_idx", data=ms, chunks=(min(len(ms), 1 << 16),), **_COMPRESSION)
-            self._file.close()
-            self._file = None
+            file, self._file = self._file, None  # closed at most once, whatever happens
+            file.close()
+            self._claim.release()
             os.replace(self._tmp, self.path)
         except BaseException:
             self.abort()
@@ -222,13 +311,18 @@ class EventsWriter:
         log.debug("%s: %d events", self.path, self._n)
 
     def abort(self) -> None:
-        """Close and delete the partial file."""
-        if self._file is not None:
-            try:
-                self._file.close()
-            finally:
-                self._file = None
-        self._tmp.unlink(missing_ok=True)
+        """Close and delete the partial file (idempotent)."""
+        file, self._file = self._file, None
+        try:
+            if file is not None:
+                file.close()
+        except Exception as exc:  # only where no space could be claimed; a second close() would crash HDF5
+            log.debug("%s: closing the partial file failed (%s)", self._tmp, exc)
+        finally:
+            if self._claim is not None:
+                self._claim.release()
+            if self._owns_tmp:
+                self._tmp.unlink(missing_ok=True)
 
 
 def write_events(path: Path, events: dict[str, np.ndarray], *, width: int, height: int, attrs: dict[str, Any], t_offset_us: int = 0) -> None:

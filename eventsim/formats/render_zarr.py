@@ -26,6 +26,7 @@ __all__ = [
     "open_render",
     "open_render_group",
     "partial_path",
+    "remove_path",
 ]
 
 RENDER_FORMAT = "eventsim-render/1"
@@ -82,12 +83,26 @@ def _rows_per_chunk(name: str, shape: tuple[int, ...]) -> int:
     return _FRAMES_PER_CHUNK if name == "intensity" else _LABELS_PER_CHUNK
 
 
+def remove_path(path: Path) -> None:
+    """Delete whatever is at ``path``: a folder tree, a file, or a symlink (never the symlink's target)."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+
+
+def _os_error_naming(path: Path, exc: OSError) -> OSError:
+    """``exc`` again, naming ``path``: zarr names a chunk file inside the partial store, or nothing."""
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
+
+
 class _BufferedArray:
     """Appends rows to a zarr array of known final length, one whole chunk at a time."""
 
-    def __init__(self, array: zarr.Array, chunk: int):
+    def __init__(self, array: zarr.Array, chunk: int, store: Path):
         self.array = array
         self.chunk = chunk
+        self.store = store
         self.rows: list[np.ndarray] = []
         self.written = 0
 
@@ -107,7 +122,10 @@ class _BufferedArray:
     def flush(self) -> None:
         if self.rows:
             n = len(self.rows)
-            self.array[self.written : self.written + n] = np.stack(self.rows)
+            try:
+                self.array[self.written : self.written + n] = np.stack(self.rows)
+            except OSError as exc:  # a full disk, a vanished folder
+                raise _os_error_naming(self.store, exc) from exc
             self.written += n
             self.rows = []
 
@@ -132,29 +150,37 @@ class RenderWriter:
     def __init__(self, path: Path, *, height: int, width: int, n_frames: int, n_labels: int, n_vehicle: int, attrs: dict[str, Any]):
         self.path = Path(path)
         self._tmp = partial_path(self.path)
-        if self._tmp.exists():
-            shutil.rmtree(self._tmp)
-        self._tmp.parent.mkdir(parents=True, exist_ok=True)
-        root = zarr.open_group(self._tmp, mode="w", zarr_format=3)
-        root.attrs.update({**attrs, "format": RENDER_FORMAT})
-        self._root = root
         self._arrays: dict[str, _BufferedArray] = {}
-
-        root.create_group("vehicle")
-        for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
-            chunk = _rows_per_chunk(name, shape)
-            arr = root.create_array(name, shape=shape, dtype=dtype, chunks=(chunk, *shape[1:]), compressors=_COMPRESSORS,
-                                    fill_value=0)
-            self._arrays[name] = _BufferedArray(arr, chunk)
+        # Folders created for this sequence (deepest first): an aborted write leaves no empty folder.
+        self._created = [p for p in self._tmp.parents if not p.exists()]
+        try:
+            remove_path(self._tmp)  # a killed run's
+            self._tmp.parent.mkdir(parents=True, exist_ok=True)
+            root = zarr.open_group(self._tmp, mode="w", zarr_format=3)
+            root.attrs.update({**attrs, "format": RENDER_FORMAT})
+            root.create_group("vehicle")
+            for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
+                chunk = _rows_per_chunk(name, shape)
+                arr = root.create_array(name, shape=shape, dtype=dtype, chunks=(chunk, *shape[1:]), compressors=_COMPRESSORS,
+                                        fill_value=0)
+                self._arrays[name] = _BufferedArray(arr, chunk, self.path)
+        except OSError as exc:
+            self.abort()
+            raise _os_error_naming(self.path, exc) from exc
+        self._root = root
 
     def __enter__(self) -> "RenderWriter":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.close()
-        else:
+        if exc_type is not None:
             self.abort()
+            return
+        try:
+            self.close()
+        except BaseException:  # incomplete, or the disk filled up at the last chunks
+            self.abort()
+            raise
 
     def add_frame(self, t_us: int, intensity: np.ndarray) -> None:
         """One gray frame (H, W) uint8 at time ``t_us``."""
@@ -182,13 +208,17 @@ class RenderWriter:
             if buf.written != buf.array.shape[0]:
                 raise FormatError(f"{self._tmp}: {name} has {buf.written} of {buf.array.shape[0]} rows")
         _validate(self._root, self._tmp)
-        if self.path.exists():
-            shutil.rmtree(self.path)
+        remove_path(self.path)  # the sequence rendered again (--overwrite), or a file in its place
         self._tmp.rename(self.path)
 
     def abort(self) -> None:
-        """Delete the partial output."""
+        """Delete the partial output, and the folders created for it if they are empty."""
         shutil.rmtree(self._tmp, ignore_errors=True)
+        for folder in self._created:
+            try:
+                folder.rmdir()
+            except OSError:  # not empty (another sequence), or gone
+                break
 
 
 def open_render(path: Path) -> zarr.Group:

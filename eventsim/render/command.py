@@ -13,23 +13,23 @@ __all__ = ["render"]
 def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
+    except ValueError:  # not two integers
         raise click.BadParameter(f"expected WIDTHxHEIGHT such as 512x256, got {value!r}") from None
     return w, h
 
 
 @click.command()
 @click.option("--town", type=int, required=True, help="Town to render: 1, 2, 3 (training) or 5 (validation and test areas).")
-@click.option("--sequences", type=click.IntRange(min=1), default=1, show_default=True, help="Number of sequences.")
+@click.option("--sequences", type=click.IntRange(min=1), default=1, show_default=True, help="Number of sequences (indices up to 9999).")
 @click.option("--first", type=click.IntRange(min=0), default=0, show_default=True, help="Index of the first sequence (town 5: even = val, odd = test).")
-@click.option("--seconds", type=float, default=RenderConfig.seconds, show_default=True, help="Duration of each sequence in seconds.")
-@click.option("--lead-in", type=float, default=RenderConfig.lead_in_s, show_default=True, help="Seconds the car drives before the first frame (0: the sequence starts from rest).")
+@click.option("--seconds", type=float, default=RenderConfig.seconds, show_default=True, help="Duration of each sequence in seconds, up to 3600.")
+@click.option("--lead-in", type=float, default=RenderConfig.lead_in_s, show_default=True, help="Seconds the car drives before the first frame, up to 600 (0: the sequence starts from rest).")
 @click.option("--out", "root", type=click.Path(file_okay=False, path_type=Path), default=Path("DATA"), show_default=True, help="Dataset folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Master seed; each sequence's seed derives from (seed, town, index).")
-@click.option("--resolution", default="512x256", show_default=True, callback=_parse_resolution, help="Image size WIDTHxHEIGHT.")
-@click.option("--hfov", type=float, default=RenderConfig.hfov_deg, show_default=True, help="Horizontal field of view, degrees.")
-@click.option("--rate", type=int, default=RenderConfig.rate_hz, show_default=True, help="Render rate of the gray frames, Hz.")
-@click.option("--label-rate", type=int, default=RenderConfig.label_rate_hz, show_default=True, help="Rate of rgb, depth and semantic frames, Hz.")
+@click.option("--resolution", default="512x256", show_default=True, callback=_parse_resolution, help="Image size WIDTHxHEIGHT, each 8 to 4096.")
+@click.option("--hfov", type=float, default=RenderConfig.hfov_deg, show_default=True, help="Horizontal field of view, 10 to 170 degrees.")
+@click.option("--rate", type=int, default=RenderConfig.rate_hz, show_default=True, help="Render rate of the gray frames, Hz; divides the physics rate (1000 Hz).")
+@click.option("--label-rate", type=int, default=RenderConfig.label_rate_hz, show_default=True, help="Rate of rgb, depth and semantic frames, Hz; divides --rate.")
 @click.option("--view-distance", type=float, default=RenderConfig.view_distance_m, show_default=True, help="Static geometry farther than this (m) is not drawn; 0 draws everything.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")

@@ -3,9 +3,23 @@
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from eventsim.errors import ConfigError
+from eventsim.errors import ConfigError, check_number
+from scenes.camera import CameraConfig
 
-__all__ = ["RenderConfig"]
+__all__ = ["RenderConfig", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
+
+# events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
+MAX_SECONDS = 3600.0
+# Ten minutes of driving before the first frame: far more than any drive needs to reach speed.
+MAX_LEAD_IN_S = 600.0
+# The camera's largest image side (scenes.CameraConfig).
+MAX_SIZE_PX = 4096
+# Depth range and view distance: 100 km, beyond any town.
+MAX_DISTANCE_M = 100_000.0
+
+
+def _set(config: object, name: str, value: object) -> None:
+    object.__setattr__(config, name, value)  # a frozen dataclass normalising its own field
 
 
 @dataclass(frozen=True)
@@ -37,28 +51,44 @@ class RenderConfig:
     min_pixel_radius: float = 1.5
 
     def __post_init__(self) -> None:
-        if not self.seconds > 0:
-            raise ConfigError(f"--seconds must be > 0, got {self.seconds}")
-        if not self.lead_in_s >= 0:
-            raise ConfigError(f"--lead-in must be >= 0 s, got {self.lead_in_s}")
-        if self.width < 8 or self.height < 8 or self.width % 8 or self.height % 8:
-            raise ConfigError(f"--resolution must be at least 8x8 and multiples of 8 (RAM Net's encoders halve it 3 times), got {self.width}x{self.height}")
-        if not 1.0 <= self.hfov_deg <= 170.0:
-            raise ConfigError(f"--hfov must be in [1, 170] degrees, got {self.hfov_deg}")
-        if self.physics_rate_hz <= 0 or 1_000_000 % self.physics_rate_hz:
+        # Every range has a documented maximum, so that no value (inf, NaN, 1e300) reaches the
+        # arithmetic below or the renderer: options are checked before any work starts.
+        check_number("--seconds", self.seconds, 0, MAX_SECONDS, unit="s", low_open=True)
+        check_number("--lead-in", self.lead_in_s, 0, MAX_LEAD_IN_S, unit="s")
+        self._set_resolution()
+        check_number("--hfov", self.hfov_deg, 10, 170, unit="degrees")
+        _set(self, "physics_rate_hz", check_number("physics_rate_hz", self.physics_rate_hz, 1, 1_000_000, unit="Hz", integer=True))
+        if 1_000_000 % self.physics_rate_hz:
             raise ConfigError(f"physics rate must divide 1 MHz (integer microsecond steps), got {self.physics_rate_hz} Hz")
-        if self.rate_hz <= 0 or self.physics_rate_hz % self.rate_hz:
+        _set(self, "rate_hz", check_number("--rate", self.rate_hz, 1, self.physics_rate_hz, unit="Hz", integer=True))
+        if self.physics_rate_hz % self.rate_hz:
             raise ConfigError(f"--rate must divide the physics rate {self.physics_rate_hz} Hz, got {self.rate_hz}")
-        if self.label_rate_hz <= 0 or self.rate_hz % self.label_rate_hz:
+        _set(self, "label_rate_hz", check_number("--label-rate", self.label_rate_hz, 1, self.rate_hz, unit="Hz", integer=True))
+        if self.rate_hz % self.label_rate_hz:
             raise ConfigError(f"--label-rate must divide --rate {self.rate_hz} Hz, got {self.label_rate_hz}")
         if self.n_labels < 1:
             raise ConfigError(f"--seconds {self.seconds} gives no label frame at {self.label_rate_hz} Hz")
-        if not self.max_depth_m > 0:
-            raise ConfigError(f"max depth must be > 0 m, got {self.max_depth_m}")
-        if not self.min_pixel_radius >= 0:
-            raise ConfigError(f"min pixel radius must be >= 0, got {self.min_pixel_radius}")
-        if self.view_distance_m is not None and not self.view_distance_m > 0:
-            raise ConfigError(f"view distance must be > 0 m or None, got {self.view_distance_m}")
+        check_number("max_depth_m", self.max_depth_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)
+        check_number("min_pixel_radius", self.min_pixel_radius, 0, 100, unit="pixels")
+        if self.view_distance_m is not None:
+            try:
+                check_number("--view-distance", self.view_distance_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)
+            except ConfigError as exc:
+                raise ConfigError(f"{exc} (0 draws everything)") from None
+        self.camera()  # the scene's own checks of the camera, which the ranges above satisfy
+
+    def _set_resolution(self) -> None:
+        message = f"--resolution must be WIDTHxHEIGHT, each a whole number in [8, {MAX_SIZE_PX}], got {self.width}x{self.height}"
+        for name in ("width", "height"):
+            try:
+                value = check_number("--resolution", getattr(self, name), 8, MAX_SIZE_PX, integer=True)
+            except ConfigError:
+                raise ConfigError(message) from None
+            _set(self, name, value)
+
+    def camera(self) -> CameraConfig:
+        """The ego camera these settings describe."""
+        return CameraConfig(width=self.width, height=self.height, hfov_deg=self.hfov_deg)
 
     @property
     def step_us(self) -> int:

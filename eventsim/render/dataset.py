@@ -2,28 +2,33 @@
 
 :func:`render_dataset` keeps the folder's rules (README, "Generating data"; docs/FORMAT.md): a
 finished sequence rendered with the same settings is skipped, one rendered with other settings is
-an error unless ``overwrite``, a killed run resumes, and ``dataset.json`` is saved after every
-finished sequence. The per-sequence work is :func:`eventsim.render.sequence.render_sequence`, run in
+an error unless ``overwrite``, a killed run resumes, ``dataset.json`` is saved after every
+finished sequence, and a broken sequence (an unreadable store, a file in its place) is reported
+after the others are done. The per-sequence work is :func:`eventsim.render.sequence.render_sequence`, run in
 this process, in a pool of worker processes, or as Ray tasks (:mod:`eventsim.parallel`).
 """
 
 import logging
-import tempfile
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from eventsim.errors import ConfigError
+from eventsim.errors import USER_ERRORS, ConfigError, FormatError, SequenceErrors, check_number
+from eventsim.formats.checks import check_writable
 from eventsim.formats.manifest import load_manifest, record_file, record_unlisted, save_manifest, sequence_key
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from eventsim.parallel import run_tasks
 from eventsim.render.config import RenderConfig
+from eventsim.seeds import check_master_seed
 from scenes import TOWNS
 
-__all__ = ["render_dataset", "RenderSummary"]
+__all__ = ["render_dataset", "RenderSummary", "MAX_SEQUENCES"]
 
 log = logging.getLogger(__name__)
+
+# Sequence folders are seq_0000 .. seq_9999 (eventsim.formats.manifest.sequence_key).
+MAX_SEQUENCES = 10_000
 
 
 @dataclass(frozen=True)
@@ -34,13 +39,16 @@ class RenderSummary:
     skipped: tuple[str, ...]  # finished earlier with the same settings, left as they were
 
 
-def _check_writable(root: Path) -> None:
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=root, prefix=".write-test"):
-            pass
-    except OSError as exc:
-        raise ConfigError(f"output folder {root} is not writable ({exc.strerror}): choose another --out") from None
+def _check_request(town: int, sequences: int, first: int, master_seed: int) -> tuple[int, range, int]:
+    """The town, the sequence indices and the master seed as ints, checked before anything is created."""
+    if isinstance(town, bool) or town not in TOWNS:
+        raise ConfigError(f"unknown town {town} (--town): valid towns are {', '.join(map(str, TOWNS))}")
+    sequences = check_number("--sequences", sequences, 1, MAX_SEQUENCES, integer=True)
+    first = check_number("--first", first, 0, MAX_SEQUENCES - 1, integer=True)
+    if first + sequences > MAX_SEQUENCES:
+        raise ConfigError(f"--first {first} with --sequences {sequences} goes past seq_{MAX_SEQUENCES - 1:04d}, "
+                          "the last sequence a dataset folder holds")
+    return int(town), range(first, first + sequences), check_master_seed(master_seed)
 
 
 def _render_entry(root: Path, key: str) -> dict[str, Any]:
@@ -50,27 +58,55 @@ def _render_entry(root: Path, key: str) -> dict[str, Any]:
             "master_seed": attrs["master_seed"], "render_config": attrs["config"]}
 
 
-def _plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int, overwrite: bool) -> list[int]:
-    """Indices that still need rendering; finished sequences with the same settings are skipped.
+def _file_in_the_way(root: Path, key: str) -> Path | None:
+    """The file, if any, that stands where a folder of sequence ``key`` (its town's or its own) should be."""
+    for folder in (root / key.split("/")[0], root / key):
+        if folder.exists() and not folder.is_dir():
+            return folder
+    return None
 
-    A finished sequence rendered with other settings is an error unless ``overwrite``: a rerun
-    never silently mixes configurations in one folder.
+
+def _needs_render(root: Path, town: int, index: int, config: RenderConfig, master_seed: int, overwrite: bool) -> bool:
+    """Whether sequence ``index`` of ``town`` is to be rendered (False: finished earlier with these settings).
+
+    Raises:
+        FormatError: the sequence cannot be rendered or read as it is; the message says the fix
+            (``--overwrite`` renders a broken store again, ``--first`` and ``--sequences`` only it).
+        ConfigError: it is finished with other settings, and not ``overwrite``: a rerun never mixes
+            configurations in one folder, so the whole command stops before any work.
     """
-    if town not in TOWNS:
-        raise ConfigError(f"unknown town {town}: valid towns are {', '.join(map(str, TOWNS))}")
-    todo = []
-    for index in indices:
-        path = root / sequence_key(town, index) / RENDER_NAME
-        if overwrite or not path.exists():
-            todo.append(index)
-            continue
+    key = sequence_key(town, index)
+    redo = f"rerun with --overwrite to render it again (with --first {index} --sequences 1, only this one)"
+    blocker = _file_in_the_way(root, key)
+    if blocker is not None:
+        raise FormatError(f"{blocker}: a file is where the sequence's folder should be: move it away, then rerun")
+    path = root / key / RENDER_NAME
+    if overwrite or not (path.exists() or path.is_symlink()):
+        return True
+    if not path.is_dir():
+        raise FormatError(f"{path}: a file, not a render.zarr folder: {redo}")
+    try:
         attrs = open_render(path).attrs
-        if attrs.get("config") != config.to_dict() or attrs.get("master_seed") != master_seed:
-            raise ConfigError(
-                f"{path} exists with other settings (seed {attrs.get('master_seed')}, config {attrs.get('config')}): "
-                "pass --overwrite to replace it, or choose another --out"
-            )
-    return todo
+    except FormatError as exc:
+        raise FormatError(f"{exc}; {redo}") from None
+    if attrs.get("config") != config.to_dict() or attrs.get("master_seed") != master_seed:
+        raise ConfigError(
+            f"{path} exists with other settings (seed {attrs.get('master_seed')}, config {attrs.get('config')}): "
+            "pass --overwrite to replace it, or choose another --out"
+        )
+    return False
+
+
+def _plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int,
+                 overwrite: bool) -> tuple[list[int], list[int], dict[str, str]]:
+    """The indices to render, those finished earlier with the same settings, and the broken sequences' messages."""
+    todo, done, failures = [], [], {}
+    for index in indices:
+        try:
+            (todo if _needs_render(root, town, index, config, master_seed, overwrite) else done).append(index)
+        except FormatError as exc:
+            failures[sequence_key(town, index)] = str(exc)
+    return todo, done, failures
 
 
 def render_dataset(
@@ -90,12 +126,16 @@ def render_dataset(
 
     Each sequence's seed derives from (``master_seed``, town, index), so the bytes do not depend on
     ``workers`` or the executor. Chooses the off-screen GL platform itself before anything imports
-    mujoco; a script that imported mujoco earlier must have set ``MUJOCO_GL`` first.
+    mujoco; a script that imported mujoco earlier must have set ``MUJOCO_GL`` first. A broken
+    sequence (an unreadable store, a file in its place) does not stop the others: they are
+    rendered, then :class:`~eventsim.errors.SequenceErrors` lists every failure.
 
     Args:
         config: the render settings (clocks, resolution, camera).
         out: the dataset folder; created if missing.
         town: 1, 2, 3 (training) or 5 (validation and test areas: ``scenes.town_split``).
+        sequences, first: how many sequences, from which index (at most index MAX_SEQUENCES - 1).
+        master_seed: in [0, 2^63).
         workers: sequences rendered in parallel, one process each.
         overwrite: re-render finished sequences (their events' manifest records are dropped).
         ray_address: run the sequences as Ray tasks there ('auto', HOST:PORT or 'local'); ``out``
@@ -103,40 +143,48 @@ def render_dataset(
         progress: show a progress bar.
 
     Raises:
-        ConfigError: bad ``sequences``/``first``, unwritable ``out``, unknown town, or a finished
-            sequence with other settings.
+        ConfigError: bad ``town``, ``sequences``, ``first`` or ``master_seed``, unwritable ``out``, or a
+            finished sequence with other settings; raised before anything is written.
         GLUnavailableError: no off-screen OpenGL (the message names the packages to install).
+        SequenceErrors: some sequences failed; the others are finished (``summary`` says which).
+        OSError: the disk filled up or a folder vanished; finished sequences are kept and recorded.
     """
-    if sequences < 1 or first < 0:
-        raise ConfigError(f"need sequences >= 1 (--sequences) and first >= 0 (--first), got {sequences} and {first}")
+    town, indices, master_seed = _check_request(town, sequences, first, master_seed)
     from eventsim.gl import check_gl, configure_gl
 
     configure_gl()  # before anything imports mujoco, which reads MUJOCO_GL once
     from eventsim.render.sequence import render_sequence
 
     root = Path(out)
-    _check_writable(root)
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"{root}: a file, not a folder: choose another --out")
     manifest = load_manifest(root)
+    todo, done, failures = _plan_render(root, town, indices, config, master_seed, overwrite)
+    check_writable(root, "choose another --out")
     manifest.setdefault("master_seed", master_seed)
-    indices = range(first, first + sequences)
-    todo = _plan_render(root, town, indices, config, master_seed, overwrite)
-    done = [sequence_key(town, i) for i in indices if i not in todo]
     if done:
         log.info("%d finished sequence(s) of town %d skipped (--overwrite re-renders them)", len(done), town)
-    record_unlisted(manifest, root, done, RENDER_NAME, partial(_render_entry, root))
-    summary = RenderSummary(rendered=tuple(sequence_key(town, i) for i in todo), skipped=tuple(done))
-    if not todo:
-        return summary
-    if ray_address is None:  # on a cluster each worker checks its own GL
-        check_gl()
-    tasks = [dict(root=str(root), town=town, index=i, master_seed=master_seed, config=config.to_dict()) for i in todo]
-    manifest.setdefault("configs", {})["render"] = config.to_dict()
-    for kwargs, _ in run_tasks(render_sequence, tasks, workers=min(workers, len(tasks)),
-                               total_units=config.n_frames * len(tasks), desc=f"render town {town:02d}",
-                               ray_address=ray_address, show_progress=progress):
-        key = sequence_key(town, kwargs["index"])
-        # A re-rendered sequence's events were made from the old frames: drop their record.
-        manifest["sequences"].pop(key, None)
-        record_file(manifest, root, key, RENDER_NAME, _render_entry(root, key))
-        save_manifest(root, manifest)
+    record_unlisted(manifest, root, [sequence_key(town, i) for i in done], RENDER_NAME, partial(_render_entry, root))
+    rendered = set()
+    if todo:
+        if ray_address is None:  # on a cluster each worker checks its own GL
+            check_gl()
+        tasks = [dict(root=str(root), town=town, index=i, master_seed=master_seed, config=config.to_dict()) for i in todo]
+        manifest.setdefault("configs", {})["render"] = config.to_dict()
+        for kwargs, result in run_tasks(render_sequence, tasks, workers=workers, total_units=config.n_frames * len(tasks),
+                                        desc=f"render town {town:02d}", ray_address=ray_address, show_progress=progress,
+                                        catch=USER_ERRORS):
+            key = sequence_key(town, kwargs["index"])
+            if isinstance(result, Exception):
+                failures[key] = str(result)
+                continue
+            # A re-rendered sequence's events were made from the old frames: drop their record.
+            manifest["sequences"].pop(key, None)
+            record_file(manifest, root, key, RENDER_NAME, _render_entry(root, key))
+            save_manifest(root, manifest)
+            rendered.add(kwargs["index"])
+    summary = RenderSummary(rendered=tuple(sequence_key(town, i) for i in todo if i in rendered),
+                            skipped=tuple(sequence_key(town, i) for i in done))
+    if failures:
+        raise SequenceErrors(failures, total=len(indices), summary=summary)
     return summary

@@ -90,7 +90,7 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     cfg = RenderConfig.from_dict(config)
     seed = sequence_seed(master_seed, town, index)
     split = scenes.town_split(town, index)
-    camera = scenes.CameraConfig(width=cfg.width, height=cfg.height, hfov_deg=cfg.hfov_deg)
+    camera = cfg.camera()
     scene = scenes.build_scene(town, seed=seed, camera=camera, split=split)
     model = scene.compile()
     model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock

@@ -3,8 +3,11 @@
 Unlike the readers, which stop at the first problem, validation collects every problem it can
 find and reports each as ``path: reason``. Checks, per sequence:
 
-* manifest: the folder and every listed file exist, with the recorded size and sha256; files and
-  folders on disk that the manifest does not list; leftover ``.partial`` output.
+* manifest: its shape (``manifest.manifest_problems``); the folder and every listed file exist,
+  with the recorded size and sha256; files and folders on disk that the manifest does not list;
+  leftover ``.partial`` output.
+* confinement: a symbolic link inside the dataset that leads out of it is reported and not
+  followed, so nothing outside the dataset folder is opened or hashed.
 * ``render.zarr``: format tag; every array present with its dtype and a shape consistent with the
   others; every chunk decodes; ``t_us``, ``label_t_us`` and ``vehicle/t_us`` strictly increase;
   every label time is a frame time; depth finite and in (0, max_depth_m]; class ids known.
@@ -13,6 +16,7 @@ find and reports each as ``path: reason``. Checks, per sequence:
   events inside the render clock; sensor size equal to the camera's.
 """
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -334,7 +338,36 @@ def _check_event_values(
 # --- the dataset
 
 
-def _check_manifest_files(rep: _Report, ref: SequenceRef, checksums: bool) -> set[str]:
+def _links_out(root: Path) -> dict[Path, str]:
+    """Every symbolic link under ``root`` that leads out of it (or nowhere resolvable), with its target; links are not followed."""
+    real = root.resolve()
+    found = {}
+    for folder, dirs, files in os.walk(root):  # a symlinked folder is listed in dirs, never entered
+        for name in (*dirs, *files):
+            path = Path(folder) / name
+            if not path.is_symlink():
+                continue
+            try:
+                target = path.resolve()
+            except (OSError, RuntimeError):  # a loop of links
+                found[path] = os.readlink(path)
+                continue
+            if target != real and real not in target.parents:
+                found[path] = str(target)
+    return found
+
+
+def _through_link(path: Path, links: dict[Path, str]) -> bool:
+    """Whether ``path`` is one of ``links`` or lies under one."""
+    return any(link == path or link in path.parents for link in links)
+
+
+def _reaches_out(path: Path, links: dict[Path, str]) -> bool:
+    """Whether reading ``path`` (a file, or a folder's tree) would pass through one of ``links``."""
+    return _through_link(path, links) or any(path in link.parents for link in links)
+
+
+def _check_manifest_files(rep: _Report, ref: SequenceRef, checksums: bool, links: dict[Path, str]) -> set[str]:
     listed = ref.entry.get("files", {})
     if not ref.entry:
         rep.add(ref.path, f"sequence folder is not listed in {MANIFEST_NAME}")
@@ -346,7 +379,7 @@ def _check_manifest_files(rep: _Report, ref: SequenceRef, checksums: bool) -> se
         if not p.exists():
             rep.add(p, f"listed in {MANIFEST_NAME} but missing")
             continue
-        if not checksums:
+        if not checksums or _reaches_out(p, links):
             continue
         try:
             got = file_digest(p)
@@ -378,7 +411,12 @@ def validate_dataset(root: Path, *, checksums: bool = True) -> list[Problem]:
     if not root.is_dir():
         rep.add(root, "no such dataset folder")
         return rep.problems
-    if not (root / MANIFEST_NAME).exists():
+    links = _links_out(root)
+    for link, target in sorted(links.items()):
+        rep.add(link, f"symbolic link to {target}, outside the dataset folder; not followed (copy what it points to into the dataset)")
+    if _reaches_out(root / MANIFEST_NAME, links):
+        manifest = {"sequences": {}}
+    elif not (root / MANIFEST_NAME).exists():
         rep.add(root / MANIFEST_NAME, "missing (every dataset folder has one; run `eventsim render`)")
         manifest = {"sequences": {}}
     else:
@@ -395,12 +433,15 @@ def validate_dataset(root: Path, *, checksums: bool = True) -> list[Problem]:
     if not refs:
         rep.add(root, "no sequences (no townNN/seq_NNNN folders and none listed)")
     for ref in refs:
-        _check_manifest_files(rep, ref, checksums)
+        if _through_link(ref.path, links):
+            continue  # its folder (or its town's) leads out of the dataset: reported above
+        _check_manifest_files(rep, ref, checksums, links)
         facts = None
         if ref.render_path.exists():
-            _, facts = validate_render(ref.render_path, rep)
+            if not _reaches_out(ref.render_path, links):
+                _, facts = validate_render(ref.render_path, rep)
         elif ref.path.is_dir() and RENDER_NAME not in ref.entry.get("files", {}):
             rep.add(ref.render_path, "missing (every sequence has one)")
-        if ref.events_path.exists():
+        if ref.events_path.exists() and not _reaches_out(ref.events_path, links):
             validate_events(ref.events_path, facts, rep)
     return rep.problems
