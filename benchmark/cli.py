@@ -1,8 +1,11 @@
 """``benchmark run``: data (generate or reuse) -> train every model -> evaluate -> report.
 
 A thin shell over :mod:`benchmark.data`, :mod:`benchmark.train`, :mod:`benchmark.evaluate` and
-:mod:`benchmark.report`. Every stage leaves files, so an interrupted run resumes: finished sequences
-and trained models are reused, a model's training continues from its last checkpoint.
+:mod:`benchmark.report`. Every model is trained and evaluated once per training seed of the profile
+(offset by ``--seed``: :func:`training_seeds`), in ``RUN_DIR/models/<name>/seed_<s>/``
+(:func:`benchmark.train.model_dir`). Every stage leaves files, so an interrupted run resumes:
+finished sequences and trained models are reused, a model's training continues from its last
+checkpoint.
 
 Everything a user can get wrong is checked before the data stage (the options, the device, the run
 folder: :func:`benchmark.run_folder.check_run_folder`, the data folder: :func:`benchmark.data.prepare_data`)
@@ -20,9 +23,9 @@ from typing import Any, Optional
 
 import click
 
-from benchmark.profiles import MODEL_NAMES, PROFILES, get_profile
+from benchmark.profiles import MODEL_NAMES, PRECISIONS, PROFILES, get_profile
 
-__all__ = ["main", "run_benchmark"]
+__all__ = ["main", "run_benchmark", "training_seeds"]
 
 log = logging.getLogger("benchmark")
 
@@ -86,42 +89,59 @@ def _import_ray():
 
 
 def _check_device(device: Optional[str]) -> str:
-    """The torch device to use: ``--device`` as given (cuda only where torch sees a GPU), else cuda if there is one."""
+    """The torch device to use: ``--device`` as given (cuda only where torch sees a GPU); ``auto`` (or
+    None): cuda if there is one, else cpu."""
     import torch
 
     from benchmark.errors import BenchmarkError
 
     if device == "cuda" and not torch.cuda.is_available():
         raise BenchmarkError("--device cuda: torch sees no CUDA GPU (none here, or a CPU-only torch); pass --device cpu, "
-                             "or leave --device out to use a GPU where there is one")
-    return device or ("cuda" if torch.cuda.is_available() else "cpu")
+                             "or --device auto (the default) to use a GPU where there is one")
+    return device if device not in (None, "auto") else ("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, seed: int, device: str, ray_address: Optional[str]) -> dict[str, Any]:
+def training_seeds(profile, seed: int) -> tuple[int, ...]:
+    """The seeds a run trains every model with: ``--seed`` added to each of the profile's training seeds."""
+    return tuple(seed + s for s in profile.seeds)
+
+
+def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, device: str,
+               ray_address: Optional[str]) -> dict[str, dict[int, Any]]:
+    """Train every model for every seed of ``profile``; their ``done.json`` summaries, {model: {seed: summary}}."""
     from benchmark.train import train_model, train_task
 
+    jobs = [(name, seed) for seed in profile.seeds for name in models]
     if ray_address is None:
-        return {name: train_model(name, profile, data_root, run_dir, seed=seed, device=device) for name in models}
-    ray = _import_ray()
-    started_here = not ray.is_initialized()
-    if started_here:  # "local": a private single-machine cluster, as eventsim's --ray-address
-        ray.init(**({"include_dashboard": False} if ray_address == "local" else {"address": ray_address}))
-    try:
-        remote = ray.remote(num_gpus=1)(train_task)
-        refs = {name: remote.remote(name, profile.name, str(data_root.resolve()), str(run_dir.resolve()), seed, profile.threads) for name in models}
-        log.info("training %d models as Ray tasks (one GPU each) on %s", len(refs), ray_address)
-        return {name: ray.get(ref) for name, ref in refs.items()}
-    finally:
-        if started_here:
-            ray.shutdown()
+        done = {(name, seed): train_model(name, profile, data_root, run_dir, seed=seed, device=device) for name, seed in jobs}
+    else:
+        ray = _import_ray()
+        started_here = not ray.is_initialized()
+        if started_here:  # "local": a private single-machine cluster, as eventsim's --ray-address
+            ray.init(**({"include_dashboard": False} if ray_address == "local" else {"address": ray_address}))
+        try:
+            remote = ray.remote(num_gpus=1)(train_task)
+            refs = {(name, seed): remote.remote(name, profile, str(data_root.resolve()), str(run_dir.resolve()), seed, profile.threads)
+                    for name, seed in jobs}
+            log.info("training %d models as Ray tasks (one GPU each) on %s", len(refs), ray_address)
+            done = {job: ray.get(ref) for job, ref in refs.items()}
+        finally:
+            if started_here:
+                ray.shutdown()
+    return {name: {seed: done[name, seed] for seed in profile.seeds} for name in models}
 
 
 def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, models: list[str], seed: int = 0,
                   device: Optional[str] = None, threads: Optional[int] = None, ray_address: Optional[str] = None,
-                  verify: bool = True) -> dict[str, Any]:
+                  verify: bool = True, iterations: Optional[int] = None, precision: Optional[str] = None,
+                  channels_last: Optional[bool] = None) -> dict[str, Any]:
     """The whole benchmark; returns the results dict also written to ``run_dir/results.json``.
 
+    Every model is trained and evaluated once per training seed (:func:`training_seeds`); the
+    report's intervals cover the seeds and the test recordings.
     ``verify``: check a reused dataset's files against its dataset.json before reading them.
+    ``iterations``, ``precision``, ``channels_last``: override the profile's (None: the profile's),
+    for training and evaluation alike.
 
     Raises:
         any of :data:`benchmark.errors.USER_ERRORS`: naming the option or file, the problem and the fix;
@@ -130,17 +150,19 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     import torch
 
     from benchmark.data import prepare_data
-    from benchmark.evaluate import evaluate, mean_log_depth, qualitative_picks
+    from benchmark.evaluate import evaluate, mean_log_depth, merge_seeds, qualitative_picks
     from benchmark.report import RESULTS_FORMAT, write_report
     from benchmark.run_folder import check_run_folder
     from eventsim.render.config import RenderConfig
     from ramnet.checkpoint import load_checkpoint
 
     profile = get_profile(profile_name)
+    given = {"iterations": iterations, "precision": precision, "channels_last": channels_last}
+    profile = profile.with_overrides(seeds=training_seeds(profile, seed), **{k: v for k, v in given.items() if v is not None})
     if ray_address is not None:
         _import_ray()  # fail before the data stage, not after it
     device = _check_device(device)
-    check_run_folder(run_dir, profile, seed)
+    check_run_folder(run_dir, profile)
     threads = threads or profile.threads
     torch.set_num_threads(threads)
     machine = _machine()
@@ -155,33 +177,37 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     label_rate_hz = int(render_config.get("label_rate_hz", RenderConfig.label_rate_hz))
     log.info("data %s ready (%.0f s): %s", data, data_s, {k: len(v) for k, v in summary["splits"].items()})
 
-    # --- training
+    # --- training: every model for every seed
     t0 = time.perf_counter()
-    training = _train_all(models, profile, data, run_dir, seed, device, ray_address)
+    training = _train_all(models, profile, data, run_dir, device, ray_address)
     train_s = time.perf_counter() - t0
 
-    # --- evaluation
+    # --- evaluation: every seed's models on the same test frames
     t0 = time.perf_counter()
     from benchmark.train import BEST_NAME, model_dir
 
-    trained = {}
-    for name in models:
-        model, encoding, extra = load_checkpoint(model_dir(run_dir, name) / BEST_NAME)
-        trained[name] = model
     test_keys = summary["splits"]["test"]
     constant_m = float(torch.tensor(mean_log_depth(data, summary["splits"]["train"], max_depth_m)).exp())
     picks = qualitative_picks(data, test_keys, int(round(label_rate_hz / profile.eval_frame_rates_hz[0])), profile.warmup_grids,
                               profile.qualitative_frames)
-    evaluation = evaluate(trained, data, test_keys, frame_rates_hz=profile.eval_frame_rates_hz, warmup_grids=profile.warmup_grids,
-                          constant_depth_m=constant_m, max_depth_m=max_depth_m, depth_encoding=encoding, device=device, picks=tuple(picks))
+    evaluations = {}
+    for s in profile.seeds:
+        loaded = {name: load_checkpoint(model_dir(run_dir, name, s) / BEST_NAME) for name in models}
+        encoding = next(iter(loaded.values()))[1]
+        evaluations[s] = evaluate({name: m for name, (m, _, _) in loaded.items()}, data, test_keys,
+                                  frame_rates_hz=profile.eval_frame_rates_hz, warmup_grids=profile.warmup_grids,
+                                  constant_depth_m=constant_m, max_depth_m=max_depth_m, depth_encoding=encoding, device=device,
+                                  precision=profile.precision, channels_last=profile.channels_last,
+                                  picks=tuple(picks) if s == profile.seeds[0] else ())
+    evaluation = merge_seeds(evaluations)
     eval_s = time.perf_counter() - t0
 
     machine["load_end"] = [round(x, 2) for x in os.getloadavg()]
     results = {
         "format": RESULTS_FORMAT,
-        "config": {"profile": profile.to_dict(), "models": models, "seed": seed, "device": device, "threads": threads,
-                   "max_depth_m": max_depth_m, "constant_depth_m": constant_m, "depth_encoding": encoding.to_dict(),
-                   "ray_address": ray_address, "command": " ".join(sys.argv)},
+        "config": {"profile": profile.to_dict(), "models": models, "seed": seed, "seeds": list(profile.seeds), "device": device,
+                   "threads": threads, "max_depth_m": max_depth_m, "constant_depth_m": constant_m,
+                   "depth_encoding": encoding.to_dict(), "ray_address": ray_address, "command": " ".join(sys.argv)},
         "data": summary,
         "versions": _versions(),
         "machine": machine,
@@ -221,17 +247,26 @@ def main(verbose: bool, debug: bool) -> None:
               help="quick: 60 min on a 2-core CPU; paper: the paper's settings (GPU); smoke: minutes, for tests.")
 @click.option("--models", multiple=True, callback=_parse_models, help=f"Models to train, comma-separated or repeated [default: all: {','.join(MODEL_NAMES)}].")
 @click.option("--out", "run_dir", type=click.Path(file_okay=False, path_type=Path), default=None, help="Run folder [default: runs/<profile>]. Rerunning resumes it.")
-@click.option("--seed", type=click.IntRange(min=0, max=2**63 - 1), default=0, show_default=True, help="Seed of the weights and of the sample order.")
-@click.option("--device", type=click.Choice(["cpu", "cuda"]), default=None, help="Torch device [default: cuda if available].")
+@click.option("--seed", type=click.IntRange(min=0, max=2**63 - 1), default=0, show_default=True, help="Added to the profile's training seeds (each trains every model: weights and sample order); "
+                   "e.g. --seed 10 on a profile with seeds 0, 1 trains seeds 10 and 11.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
+              help="Torch device for training and evaluation; auto: cuda where torch sees a GPU, else cpu.")
+@click.option("--iterations", type=click.IntRange(min=1), default=None,
+              help="Training iterations instead of the profile's (e.g. a short dry run of --profile paper); a higher count continues a finished run.")
+@click.option("--precision", type=click.Choice(PRECISIONS), default=None,
+              help="fp32, or bf16 autocast in training and evaluation (a GPU's fast path) [default: the profile's, fp32].")
+@click.option("--channels-last/--no-channels-last", default=None,
+              help="Store weights and activations NHWC (faster cuDNN convolutions) [default: the profile's, off].")
 @click.option("--threads", type=click.IntRange(min=1, max=os.cpu_count() or 1), default=None, help="Torch intra-op threads [default: the profile's, 2 on the quick profile; 1 if another job shares a 2-core machine].")
 @click.option("--ray-address", default=None, help="Train the models side by side as Ray tasks, one GPU each ('auto' or HOST:PORT).")
 @click.option("--no-verify", "verify", is_flag=True, flag_value=False, default=True,
               help="Skip checking a reused dataset's files against the sha256 in its dataset.json (1-4 s for the quick profile).")
-def run(data, profile_name, models, run_dir, seed, device, threads, ray_address, verify) -> None:
+def run(data, profile_name, models, run_dir, seed, device, iterations, precision, channels_last, threads, ray_address, verify) -> None:
     """Generate or reuse the data, train every model, evaluate on the test area, write the report."""
     run_dir = run_dir or Path("runs") / profile_name
     results = run_benchmark(profile_name=profile_name, data=data, run_dir=run_dir, models=models, seed=seed,
-                            device=device, threads=threads, ray_address=ray_address, verify=verify)
+                            device=device, threads=threads, ray_address=ray_address, verify=verify, iterations=iterations,
+                            precision=precision, channels_last=channels_last)
     click.echo(f"results: {run_dir / 'results.md'} ({results['wall_seconds'] / 60:.1f} min)")
 
 

@@ -1,4 +1,4 @@
-"""Streaming evaluation per frame index (paper Sec. V-A/B, Fig. 4b-c).
+"""Streaming evaluation per frame index (paper Sec. V-A/B, Fig. 4b-c), recorded per block of each recording.
 
 Every test sequence is played in time order, one voxel grid (40 ms, 25 Hz) at a time, and a frame
 every K grids (K = 5 at 5 Hz, 25 at 1 Hz); the state is carried through the whole recording and reset
@@ -17,11 +17,22 @@ A model is fed by its registry name (:func:`ramnet.registry.model_name`), one fu
 in the table ``_UPDATES``; each returns the model's updates on the new grid (and frame), which the
 loop times and scores.
 
-Metrics (:mod:`benchmark.metrics`) compare the prediction with the label at the grid's time, in metres.
-The first ``warmup_grids`` grids of a recording (10 = the two packages ``test.py`` skips) and every grid
-before the first frame are run but not scored. A constant prediction (the training set's mean log
-depth) is scored on the same frames. Timing: ms per voxel-grid update and per image update, each
-including the decode after it, measured in this loop (batch 1, full frame).
+**What is scored** (:func:`scored`): a prediction of index n after grid j counts from the frame at
+grid j - n, and is scored only past the warm-up (the first ``warmup_grids`` = 10 grids of a
+recording, the two packages ``test.py`` skips) and only if that frame has arrived (j - n >= K;
+frames come at grids K, 2K, ...). So every index is scored on predictions made after the same
+number of grids since a real frame, and index K only where a frame came before the one it
+precedes: at 1 Hz the first frame time (grid 25) gives index 0 but no index 25, whose state would
+never have seen a frame. The constant prediction (the training set's mean log depth) is scored on
+every grid once a frame has arrived.
+
+Metrics (:mod:`benchmark.metrics`) compare the prediction with the label at the grid's time, in
+metres, as grand means per (rate, model, index) and, for the intervals of :mod:`benchmark.intervals`,
+per *unit* (:data:`UNIT_METRICS`): unit (key, b) holds the predictions of recording ``key`` counted
+from frames at times in (b, b + 1] x ``block_s`` seconds (2 s: 10 frames at 5 Hz, 2 at 1 Hz; the
+same stretch of driving at both rates, so a claim across rates is paired too).
+:func:`merge_seeds` joins the evaluations of the training seeds. Timing: ms per voxel-grid update and
+per image update, each including the decode after it, measured in this loop (batch 1, full frame).
 """
 
 import logging
@@ -39,6 +50,7 @@ from tqdm import tqdm
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
 from ramnet.datasets import StreamDataset, check_depth
+from ramnet.execution import autocast, place_model
 from ramnet.ramnet import RAMNet, RAMNetState
 from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
@@ -46,9 +58,26 @@ from ramnet.representations import DepthEncoding
 from benchmark.metrics import MetricAccumulator, frame_metrics, valid_mask
 from benchmark.profiles import TRAIN_FRAME_RATE_HZ  # E+I no recurrency always sees one grid of the last 200 ms
 
-__all__ = ["evaluate", "mean_log_depth", "qualitative_picks"]
+__all__ = ["evaluate", "merge_seeds", "scored", "unit_block", "mean_log_depth", "qualitative_picks", "BLOCK_S", "UNIT_METRICS"]
 
 log = logging.getLogger(__name__)
+
+#: seconds of frame times per unit of the per-unit metrics (module docstring).
+BLOCK_S = 2.0
+#: the metrics recorded per unit: those the claims are read from (:data:`benchmark.claims.CLAIM_METRICS`).
+UNIT_METRICS = ("abs_rel", "si_log", "abs_rel_med")
+
+
+def scored(j: int, index: int, k: int, warmup_grids: int) -> bool:
+    """Whether the prediction of frame index ``index`` after grid ``j`` (1-based) is scored: past the
+    warm-up, and the frame it counts from (at grid j - index) has arrived (module docstring)."""
+    return j > warmup_grids and j - index >= k
+
+
+def unit_block(frame_grid: int, k: int, frame_rate_hz: float, block_s: float) -> int:
+    """The block b of the frame at grid ``frame_grid`` (a multiple of k): its time lies in (b, b + 1] x block_s s."""
+    per_block = max(int(round(block_s * frame_rate_hz)), 1)
+    return (frame_grid // k - 1) // per_block
 
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
@@ -186,6 +215,22 @@ class _Runner:
         return out
 
 
+def _add(acc: MetricAccumulator, unit_acc: MetricAccumulator, group: tuple, unit: tuple[str, int], metrics: dict[str, float]) -> None:
+    """One scored frame: under ``group`` ((rate, model, index), or (rate,) for the constant), and under its unit."""
+    acc.add(group, metrics)
+    unit_acc.add((*group, unit), metrics)
+
+
+def _unit_table(acc: MetricAccumulator, key: tuple, units: list[tuple[str, int]]) -> dict[str, list]:
+    """Per unit of ``units``: the frame count and the means of :data:`UNIT_METRICS` (None without a frame)."""
+    present = set(acc.keys())
+    rows = [acc.mean((*key, u)) if (*key, u) in present else {} for u in units]
+    out: dict[str, list] = {"frames": [int(r.get("frames", 0)) for r in rows]}
+    for name in UNIT_METRICS:
+        out[name] = [r.get(name) for r in rows]
+    return out
+
+
 @torch.inference_mode()
 def evaluate(
     models: dict[str, torch.nn.Module],
@@ -198,30 +243,41 @@ def evaluate(
     max_depth_m: float,
     depth_encoding: DepthEncoding = DepthEncoding(),
     device: str = "cpu",
+    precision: str = "fp32",
+    channels_last: bool = False,
     picks: tuple[tuple[str, int], ...] = (),
+    block_s: float = BLOCK_S,
     progress: bool = True,
 ) -> dict[str, Any]:
     """Score every model on every test sequence at every frame rate.
 
-    Returns ``per_index`` {rate: {model: {index: means}}} (means from
-    :meth:`MetricAccumulator.mean`, incl. frame counts), ``constant`` {rate: means}, ``timing_ms``
-    {model: {"voxel"/"image": median ms}} and ``qualitative``: for each pick (at the first rate) the
-    event image, frame, ground truth (m) and every model's index-0 prediction (m).
+    ``precision``, ``channels_last``: how the models run (:mod:`ramnet.execution`), as in training;
+    metrics are computed in float32 either way.
+
+    Returns:
+        ``per_index`` {rate: {model: {index: means}}} (means from :meth:`MetricAccumulator.mean`, incl.
+        frame counts), ``constant`` {rate: means}; per unit (module docstring): ``units`` [(key, block)],
+        ``block_s``, ``per_unit`` {rate: {model: {index: {"frames": [...], metric: [...]}}}} and
+        ``constant_per_unit`` {rate: {...}}; ``grids_per_frame`` {rate: K}; ``timing_ms`` {model:
+        {"voxel"/"image": median ms}} and ``qualitative``: for each pick (at the first rate) the event
+        image, frame, ground truth (m) and every model's index-0 prediction (m).
     """
     dev = torch.device(device)
-    runners = [_Runner(name, m.to(dev).eval()) for name, m in models.items()]
+    runners = [_Runner(name, place_model(m, dev, channels_last=channels_last).eval()) for name, m in models.items()]
     need_window = any(m.event_input == "window" for m in models.values())
-    acc, const_acc = MetricAccumulator(), MetricAccumulator()
+    acc, unit_acc = MetricAccumulator(), MetricAccumulator()
     qualitative: dict[tuple[str, int], dict[str, Any]] = {p: {"key": p[0], "grid": p[1], "predictions": {}} for p in picks}
+    grids_per_frame: dict[float, int] = {}
     n_grids = {key: len(StreamDataset(root, key)) for key in test_keys}
     with tqdm(total=sum(n_grids.values()) * len(frame_rates_hz), desc="evaluate", unit="grid", dynamic_ncols=True,
               disable=not progress) as bar:  # closed on an error too, so its message starts a line
         for r_i, rate in enumerate(frame_rates_hz):
             for key in test_keys:
                 ds = StreamDataset(root, key, frame_rate_hz=rate, depth_encoding=depth_encoding)
-                k = ds.k
+                k = grids_per_frame.setdefault(rate, ds.k)
                 label_t_us = ds.sequence.label_t_us
                 window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
+                unit = lambda frame_grid: (key, unit_block(frame_grid, k, rate, block_s))  # noqa: E731
                 for runner in runners:
                     runner.reset()
                 for i in range(len(ds)):
@@ -234,32 +290,92 @@ def evaluate(
                     if need_window and has_image:  # the last 200 ms, as in training, at every test frame rate
                         grid = ds.sequence.voxel_grids(label_t_us[[max(j - window_grids, 0), j]], events.shape[1])[0]
                         window = torch.from_numpy(grid)[None].to(dev)
-                    scored = j > warmup_grids and j >= k
-                    gt_m = ds.sequence.depth(np.array([j]))[0, 0] if scored else None
+                    frame_seen = scored(j, j % k, k, warmup_grids)  # past the warm-up, a frame has arrived
+                    gt_m = ds.sequence.depth(np.array([j]))[0, 0] if frame_seen else None
                     pick = qualitative.get((key, j)) if r_i == 0 and has_image else None
                     arrival = _Arrival(events, image, window, j % k, k)
                     for runner in runners:
-                        for index, pred in runner.step(arrival):
-                            if not scored:
+                        with autocast(dev, precision):
+                            steps = runner.step(arrival)
+                        for index, pred in steps:
+                            if not scored(j, index, k, warmup_grids):
                                 continue
                             pred_m = depth_encoding.decode(pred[0, 0].float().cpu()).numpy()
-                            acc.add((rate, runner.name, index), frame_metrics(pred_m, gt_m, max_depth_m))
+                            _add(acc, unit_acc, (rate, runner.name, index), unit(j - index), frame_metrics(pred_m, gt_m, max_depth_m))
                             if pick is not None and index == 0:
                                 pick["predictions"][runner.name] = pred_m
-                    if scored:
-                        const_acc.add((rate,), frame_metrics(np.full_like(gt_m, constant_depth_m), gt_m, max_depth_m))
+                    if frame_seen:  # the constant, on the grids any model may be scored on
+                        _add(acc, unit_acc, (rate,), unit(j - j % k), frame_metrics(np.full_like(gt_m, constant_depth_m), gt_m, max_depth_m))
                     if pick is not None:
                         pick.update(events=item["events"].sum(0).numpy(), image=item["image"][0].numpy(), depth_m=gt_m)
                     bar.update(1)
-    per_index: dict[float, dict[str, dict[int, dict[str, float]]]] = {rate: {} for rate in frame_rates_hz}
-    for rate, name, index in acc.keys():
-        per_index[rate].setdefault(name, {})[index] = acc.mean((rate, name, index))
-    for rate in per_index:  # rates as given, models as given, indices ascending
-        per_index[rate] = {n: dict(sorted(per_index[rate][n].items())) for n in models if n in per_index[rate]}
-    timing = {r.name: {what: float(np.median(ts[2:] if len(ts) > 4 else ts) * 1e3) for what, ts in r.times.items()} for r in runners}
     return {
-        "per_index": per_index,
-        "constant": {rate: const_acc.mean((rate,)) for rate in frame_rates_hz if (rate,) in const_acc.keys()},
-        "timing_ms": timing,
+        **_tables(acc, unit_acc, models, frame_rates_hz),
+        "block_s": block_s,
+        "grids_per_frame": grids_per_frame,
+        "timing_ms": {r.name: {what: float(np.median(ts[2:] if len(ts) > 4 else ts) * 1e3) for what, ts in r.times.items()}
+                      for r in runners},
         "qualitative": [q for q in qualitative.values() if "depth_m" in q],
+    }
+
+
+def _tables(acc: MetricAccumulator, unit_acc: MetricAccumulator, models: dict[str, Any],
+            frame_rates_hz: tuple[float, ...]) -> dict[str, Any]:
+    """The grand means and per-unit tables of :func:`evaluate` from its accumulators, keyed (rate, model,
+    index) for the models and (rate,) for the constant, with the unit appended in ``unit_acc``."""
+    units = sorted({key[-1] for key in unit_acc.keys()})
+    per_index: dict[float, dict[str, dict[int, dict[str, float]]]] = {rate: {} for rate in frame_rates_hz}
+    per_unit: dict[float, dict[str, dict[int, dict[str, list]]]] = {rate: {} for rate in frame_rates_hz}
+    for rate, name, index in (g for g in acc.keys() if len(g) == 3):
+        per_index[rate].setdefault(name, {})[index] = acc.mean((rate, name, index))
+        per_unit[rate].setdefault(name, {})[index] = _unit_table(unit_acc, (rate, name, index), units)
+    for rate in frame_rates_hz:  # rates as given, models as given, indices ascending
+        per_index[rate] = {n: dict(sorted(per_index[rate][n].items())) for n in models if n in per_index[rate]}
+        per_unit[rate] = {n: dict(sorted(per_unit[rate][n].items())) for n in models if n in per_unit[rate]}
+    scored_rates = [rate for rate in frame_rates_hz if (rate,) in acc.keys()]
+    return {"per_index": per_index, "constant": {rate: acc.mean((rate,)) for rate in scored_rates},
+            "units": [list(u) for u in units], "per_unit": per_unit,
+            "constant_per_unit": {rate: _unit_table(unit_acc, (rate,), units) for rate in scored_rates}}
+
+
+def _mean_table(tables: list[dict[int, dict[str, float]]]) -> dict[int, dict[str, float]]:
+    """{index: means} averaged over seeds; frame counts (``frames*``, the same in every seed: the same test frames) kept."""
+    out = {}
+    for index, first in tables[0].items():
+        rows = [t[index] for t in tables if index in t]
+        out[index] = {name: (value if name.startswith("frames") else float(np.mean([r[name] for r in rows if name in r])))
+                      for name, value in first.items()}
+    return out
+
+
+def merge_seeds(evaluations: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """The run's evaluation from one :func:`evaluate` per training seed (in training order).
+
+    ``per_index`` holds the means over seeds (the tables, figures and CSV), ``per_seed`` {seed:
+    {"per_index", "per_unit"}} each seed's own, the intervals' input; the constant prediction, units,
+    K and qualitative picks are the first seed's (the constant and the test frames do not depend on
+    the seed), timings the median over seeds.
+
+    Raises:
+        ValueError: the seeds were not evaluated on the same units (a bug: same data, same protocol).
+    """
+    seeds = list(evaluations)
+    first = evaluations[seeds[0]]
+    if any(e["units"] != first["units"] for e in evaluations.values()):
+        raise ValueError(f"seeds {seeds}: evaluated on different test units; evaluate every seed on the same test recordings")
+    per_index = {rate: {model: _mean_table([e["per_index"][rate][model] for e in evaluations.values() if model in e["per_index"][rate]])
+                        for model in curves} for rate, curves in first["per_index"].items()}
+    timing = {name: {what: float(np.median([e["timing_ms"][name][what] for e in evaluations.values()])) for what in kinds}
+              for name, kinds in first["timing_ms"].items()}
+    return {
+        "seeds": seeds,
+        "per_index": per_index,
+        "constant": first["constant"],
+        "timing_ms": timing,
+        "grids_per_frame": first["grids_per_frame"],
+        "block_s": first["block_s"],
+        "units": first["units"],
+        "constant_per_unit": first["constant_per_unit"],
+        "per_seed": {s: {"per_index": e["per_index"], "per_unit": e["per_unit"]} for s, e in evaluations.items()},
+        "qualitative": first["qualitative"],
     }

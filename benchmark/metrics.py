@@ -12,6 +12,11 @@ as E2Depth's evaluation does with ``gt < max(gt)``). Deviations from the release
   cutoff's average (released: NaN, which poisons the mean, issue #6);
 * the released master evaluates every pixel including the sky (no mask); here the sky is excluded.
 
+One addition, scale-free like SI log: ``abs_rel_med`` is abs rel after scaling the prediction by
+median(t) / median(p) over the frame's evaluated pixels (the median scaling of monocular depth
+evaluation, e.g. Godard et al.), so it measures the layout and not the overall scale a short
+training may not have settled; SI log does the same for a constant in log depth.
+
 Averages are over frames (each frame's metric, then the mean), as the released code does.
 """
 
@@ -22,8 +27,8 @@ import numpy as np
 
 __all__ = ["METRICS", "CUTOFFS_M", "valid_mask", "depth_metrics", "cutoff_mae", "frame_metrics", "MetricAccumulator"]
 
-#: the standard set, in report order.
-METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "si_log", "delta1", "delta2", "delta3", "mae")
+#: the standard set and the median-scaled abs rel, in report order.
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "si_log", "delta1", "delta2", "delta3", "mae", "abs_rel_med")
 CUTOFFS_M = (10.0, 20.0, 30.0)
 
 
@@ -50,6 +55,7 @@ def depth_metrics(pred_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray) -> Opt
     diff = pred - gt
     g = np.log(pred) - np.log(gt)
     ratio = np.maximum(pred / gt, gt / pred)
+    scaled = pred * (np.median(gt) / np.median(pred))
     return {
         "abs_rel": float(np.mean(np.abs(diff) / gt)),
         "sq_rel": float(np.mean(diff**2 / gt)),
@@ -60,6 +66,7 @@ def depth_metrics(pred_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray) -> Opt
         "delta2": float(np.mean(ratio < 1.25**2)),
         "delta3": float(np.mean(ratio < 1.25**3)),
         "mae": float(np.mean(np.abs(diff))),
+        "abs_rel_med": float(np.mean(np.abs(scaled - gt) / gt)),
     }
 
 

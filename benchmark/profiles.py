@@ -1,32 +1,39 @@
 """Benchmark profiles: what data to generate, how wide the nets are, how long they train.
 
-Three profiles (frozen dataclasses, validated on creation, ``to_dict`` for the report):
+Three profiles (frozen dataclasses, validated on creation, ``to_dict`` for the report,
+``with_overrides`` for the command line's ``--iterations``, ``--precision`` and the like):
 
 * ``paper``: the paper's settings (Sec. III-F, IV): 512x256 renders, 224x224 random crops, batch 8,
-  Adam 3e-4, base 32, samples of 10 packages, 27,000 iterations. Meant for a GPU.
+  Adam 3e-4 halved after 100 of 201 epochs' worth of iterations, base 32, samples of 10 packages,
+  27,000 iterations, one seed. Meant for a GPU.
 * ``quick`` (default): sized from measurements so that data generation, the training of all five
   models and the evaluation finish within 60 minutes on a 2-core CPU without GPU (README, "Benchmark").
-  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders, 64x128 crops); one
-  change to the loss, lambda = 0.5 in the SI term (see ``Profile.si_lambda`` and the README).
+  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders, 64x128 crops), two
+  seeds; one change to the loss, lambda = 0.5 in the SI term (see ``Profile.si_lambda`` and the README).
 * ``smoke``: a couple of minutes, used by the tests; tiny everything, shorter samples.
 
 The training protocol is fixed by the paper and shared by all profiles: packages of K = 5 voxel grids
 at 25 Hz followed by a frame (5 Hz), full backpropagation through a sample, RAM Net supervised after
-the frame and after each package's 5th grid, the baselines after the frame only.
+the frame and after each package's 5th grid, the baselines after the frame only. The loss weighs its
+gradient term as the released code does (``Profile.grad_batch``, ``grad_weight_per_image``): the
+paper's numbers were trained that way.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any, Optional
 
-from ramnet.names import MODEL_NAMES
+from ramnet.names import MODEL_NAMES, PRECISIONS
 
 if TYPE_CHECKING:
     from eventsim.render.config import RenderConfig
 
-__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES", "TRAIN_FRAME_RATE_HZ"]
+__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES", "PRECISIONS", "GRAD_BATCH", "TRAIN_FRAME_RATE_HZ"]
 
 #: frames per second in training samples: a package is K = label rate / 5 Hz voxel grids, then a frame
 TRAIN_FRAME_RATE_HZ = 5.0
+
+#: how the gradient term is reduced over a batch (Profile.grad_batch): "sum" as released, "mean" as the paper's formulas
+GRAD_BATCH: tuple[str, ...] = ("sum", "mean")
 
 
 @dataclass(frozen=True)
@@ -83,23 +90,37 @@ class Profile:
     base_channels: int = 32
     num_encoders: int = 3
     # --- training (Sec. III-F)
+    seeds: tuple[int, ...] = (0,)  # one net per model and seed (its weights and sample order), each in its own folder
     crop: tuple[int, int] = (224, 224)  # (h, w) random crop
     batch_size: int = 8
     lr: float = 3e-4
+    # the released config halves the LR every 100 of its 201 epochs (ExponentialLR 0.5 stepped every
+    # lr_scheduler_freq = 100 epochs): here every this many iterations; None keeps it constant
+    lr_halve_every: Optional[int] = 13_433  # 27,000 x 100 / 201
     # lambda of the SI loss: 1 (the paper's) makes it blind to a constant in log depth, so nothing
     # but long training pins the overall scale that abs rel measures; see the quick profile.
     si_lambda: float = 1.0
+    # the multi-scale gradient term: weight 0.25 (released config "grad_loss"), reduced over the batch
+    # by "sum" as the released model/loss.py or by "mean" as the paper's Eq. 7-8 (grad_weight_per_image)
+    grad_weight: float = 0.25
+    grad_batch: str = "sum"
     iterations: int = 27_000
     sequence_length: int = 10  # packages per sample
     step: int = 5  # packages between sample starts
     checkpoint_every: int = 500
     val_every: int = 500
-    val_samples: int = 64  # validation samples (full frame, no flip) per validation
+    # checkpoint selection: validation samples (full frame, no flip) start every val_step packages of
+    # the validation recordings; val_samples of them, evenly spread, are scored at each validation
+    val_step: int = 5
+    val_samples: int = 64
     # --- evaluation (Sec. V)
     eval_frame_rates_hz: tuple[float, ...] = (5.0, 1.0)  # Fig. 4b, Fig. 4c
     warmup_grids: int = 10  # the released test.py skips the first 2 packages (10 grids) of a recording
     qualitative_frames: int = 3
-    # --- execution
+    # --- execution (ramnet.execution): how, not what, is computed
+    precision: str = "fp32"  # or "bf16": autocast to bfloat16 in training and evaluation (a GPU's fast path)
+    channels_last: bool = False  # NHWC weights and activations (the fast cuDNN convolutions)
+    loader_workers: int = 0  # processes assembling batches ahead of the training loop (0: the loop does it)
     threads: int = 1  # torch intra-op threads (docs/PERFORMANCE.md: 2 win on an idle 2-core VM, lose badly on a busy one)
     notes: str = ""
 
@@ -109,13 +130,34 @@ class Profile:
             raise ValueError(f"crop {self.crop} must be multiples of {divisor} (2 ** num_encoders) and >= 8")
         if not 0.0 <= self.si_lambda <= 1.0:
             raise ValueError(f"si_lambda must be in [0, 1], got {self.si_lambda}")
-        for name in ("batch_size", "iterations", "sequence_length", "step", "checkpoint_every", "val_every", "val_samples"):
+        for name in ("batch_size", "iterations", "sequence_length", "step", "checkpoint_every", "val_every", "val_step",
+                     "val_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"Profile.{name} must be >= 1, got {getattr(self, name)}")
+        if not self.seeds or len(set(self.seeds)) != len(self.seeds) or min(self.seeds) < 0:
+            raise ValueError(f"Profile.seeds must be one or more distinct seeds >= 0, got {self.seeds}")
+        if self.lr_halve_every is not None and self.lr_halve_every < 1:
+            raise ValueError(f"Profile.lr_halve_every must be >= 1 iteration, or None for a constant rate, got {self.lr_halve_every}")
+        for name, allowed in (("grad_batch", GRAD_BATCH), ("precision", PRECISIONS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"Profile.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.loader_workers < 0:
+            raise ValueError(f"Profile.loader_workers must be >= 0, got {self.loader_workers}")
         problem = self.unfit(width=self.data.width, height=self.data.height, seconds=self.data.seconds,
                              label_rate_hz=self.data.label_rate_hz)
         if problem:
             raise ValueError(f"profile {self.name}: {problem}")
+
+    @property
+    def grad_weight_per_image(self) -> float:
+        """The gradient term's weight beside each image's SI term, both averaged over the batch.
+
+        The released loss is ``SI(batch) + 0.25 sum_b grad_b`` (``model/loss.py`` multiplies the
+        per-image mean by ``target.shape[0]``), which is ``mean_b(SI_b + 0.25 B grad_b)``: "sum"
+        weighs 0.25 x batch_size, "mean" 0.25. Validation, one sample at a time, uses the same
+        weight, so the checkpoint is selected on the loss that was trained.
+        """
+        return self.grad_weight * (self.batch_size if self.grad_batch == "sum" else 1)
 
     def unfit(self, *, width: int, height: int, seconds: float, label_rate_hz: float) -> Optional[str]:
         """Why this profile cannot train and evaluate on renders with these settings, or None if it can.
@@ -139,12 +181,28 @@ class Profile:
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
+    def with_overrides(self, **changes: Any) -> "Profile":
+        """This profile with the given settings changed (the command line's ``--iterations``,
+        ``--precision`` and the like: pass only those given), validated like any profile.
+
+        Raises:
+            ValueError: not a setting of a profile, or a value the profile refuses.
+        """
+        unknown = sorted(set(changes) - {f.name for f in fields(self)})
+        if unknown:
+            raise ValueError(f"not profile settings: {', '.join(unknown)}; choose from {', '.join(f.name for f in fields(self))}")
+        if "seeds" in changes:
+            changes["seeds"] = tuple(changes["seeds"])
+        return replace(self, **changes)
+
 
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
         data=DataSpec(train_sequences=40, town5_sequences=40, seconds=10.0, width=512, height=256, workers=16),
-        notes="The paper's settings (Sec. III-F): 224x224 crops, batch 8, Adam 3e-4, base 32, L = 10, 27k iterations; for a GPU.",
+        loader_workers=4,  # the released config's num_workers
+        notes="The paper's settings (Sec. III-F): 224x224 crops, batch 8, Adam 3e-4 halved every 100 of 201 epochs' worth of "
+              "iterations, base 32, L = 10, 27k iterations; for a GPU.",
     ),
     "quick": Profile(
         name="quick",
@@ -152,16 +210,22 @@ PROFILES: dict[str, Profile] = {
         base_channels=8,
         crop=(64, 128),
         batch_size=2,
+        seeds=(0, 1),
         lr=1e-3,
+        lr_halve_every=150,  # half-way, as the released 100 of 201 epochs
         si_lambda=0.5,
         iterations=300,
         step=1,
         checkpoint_every=25,
         val_every=50,
-        val_samples=8,
+        # measured (README, Benchmark): overlapping validation samples of a recording score alike (neighbours'
+        # checkpoint differences correlate at 0.98-0.99), so 2 per 4 s recording, covering it, select as all 10 do
+        val_step=9,
+        val_samples=16,
         threads=2,
         notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders with 64x128 crops, "
-              "batch 2, lr 1e-3 for the short schedule, 300 iterations, overlapping samples (step 1 package), "
+              "batch 2, lr 1e-3 for the short schedule, halved after 150 of 300 iterations, two seeds, overlapping training "
+              "samples (step 1 package), validation samples every 9 packages, "
               "SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 leaves the absolute scale untrained at this length).",
     ),
     "smoke": Profile(
@@ -171,11 +235,13 @@ PROFILES: dict[str, Profile] = {
         crop=(32, 48),
         batch_size=2,
         lr=1e-3,
+        lr_halve_every=2,
         iterations=4,
         sequence_length=2,
         step=1,
         checkpoint_every=2,
         val_every=2,
+        val_step=1,
         val_samples=2,
         qualitative_frames=2,
         notes="For the tests: every stage, tiny sizes; samples of 2 packages.",

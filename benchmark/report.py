@@ -2,8 +2,15 @@
 
 ``results.md`` lays the tables out as the paper does (abs rel per frame index, Fig. 4b-c; mean absolute
 depth error at 10/20/30 m cutoffs, Tab. III's layout; timings, Sec. V-D), puts the paper's EventScape
-values beside ours where the paper gives them, and says for each of the paper's claims whether this
-run supports it. Figures use matplotlib's Agg backend.
+values beside ours where the paper gives them, and checks every claim of Sec. V-A and V-B
+(:mod:`benchmark.claims`): each claim's effect, its paired bootstrap interval over test recordings
+(or blocks of them) and training seeds (:mod:`benchmark.intervals`), and a verdict, "supported",
+"contradicted" or "inconclusive", read from the interval; the same on SI log and median-scaled abs
+rel beside it. Tables of means are means over the training seeds. Figures use matplotlib's Agg backend.
+
+``results.json`` (format :data:`RESULTS_FORMAT`; ``/2`` since the seeds and intervals: ``training``
+is {model: {seed: summary}}, ``evaluation`` holds ``per_seed`` and the per-unit metrics of
+:func:`benchmark.evaluate.merge_seeds`, ``claims`` the checked claims, ``intervals`` how they were drawn).
 """
 
 import csv
@@ -15,80 +22,47 @@ from typing import Any, Optional
 
 import numpy as np
 
+from benchmark.claims import CLAIM_METRICS, LABELS, check_claims
 from benchmark.errors import write_atomic
 from benchmark.metrics import CUTOFFS_M, METRICS
 
-__all__ = ["PAPER", "LABELS", "claims", "write_report", "RESULTS_NAME", "RESULTS_FORMAT"]
+__all__ = ["PAPER", "LABELS", "write_report", "RESULTS_NAME", "RESULTS_FORMAT"]
 
 RESULTS_NAME = "results.json"
-RESULTS_FORMAT = "benchmark-results/1"
-
-LABELS = {"ramnet": "RAM Net", "e": "E", "i": "I", "ei": "E+I", "ei-ff": "E+I no rec.", "constant": "constant (train mean log depth)"}
+RESULTS_FORMAT = "benchmark-results/2"
 
 #: the paper's EventScape numbers (Sec. V-A text; Fig. 4b itself has no printed values).
 PAPER = {
     "abs_rel_index0": {"ramnet": 0.198, "ei": 0.216, "ei-ff": 0.211, "i": round(0.198 * 1.05, 3)},
-    "index4_reduction_vs": {"e": 0.49, "ei": 0.38},
     "timing_ms_gpu": {"voxel": 3.08, "image": 3.14},
 }
 _DERIVED = {"i"}  # the paper gives I only as "5% higher" than RAM Net
+_METRIC_NAMES = {"abs_rel": "abs rel", "si_log": "SI log", "abs_rel_med": "median-scaled abs rel"}
 
 
 def _fmt(v: Optional[float], digits: int = 3) -> str:
     return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
-def _abs_rel(ev: dict[str, Any], rate: float, model: str, index: int) -> Optional[float]:
-    return ev["per_index"].get(rate, {}).get(model, {}).get(index, {}).get("abs_rel")
+def _pct(v: float) -> str:
+    return f"{100 * v:+.1f}%"
 
 
-def claims(ev: dict[str, Any], rate: float = 5.0) -> list[dict[str, Any]]:
-    """The paper's claims (Sec. V-A) checked on this run; each with ``supported`` True/False/None (untestable)."""
-    a = lambda m, i: _abs_rel(ev, rate, m, i)  # noqa: E731
-    out = []
-    r4, e4, ei4 = a("ramnet", 4), a("e", 4), a("ei", 4)
-    if None not in (r4, e4, ei4):
-        red_e, red_ei = 1 - r4 / e4, 1 - r4 / ei4
-        out.append({"claim": "RAM Net below E and E+I at frame index 4 (paper: 49% and 38% lower abs rel)",
-                    "ours": f"{red_e:.0%} lower than E, {red_ei:.0%} lower than E+I (RAM Net {r4:.3f}, E {e4:.3f}, E+I {ei4:.3f})",
-                    "supported": bool(red_e > 0 and red_ei > 0)})
-    else:
-        out.append({"claim": "RAM Net below E and E+I at frame index 4", "ours": "not all three models evaluated", "supported": None})
-    r0, i0 = a("ramnet", 0), a("i", 0)
-    if None not in (r0, i0):
-        rel = i0 / r0 - 1
-        out.append({"claim": "I within a few percent of RAM Net at index 0 (paper: I 5% higher)",
-                    "ours": f"I {rel:+.0%} vs RAM Net (I {i0:.3f}, RAM Net {r0:.3f}); 'a few percent' read as within 10%",
-                    "supported": bool(abs(rel) <= 0.10)})
-    else:
-        out.append({"claim": "I within a few percent of RAM Net at index 0", "ours": "not evaluated", "supported": None})
-    curve = ev["per_index"].get(rate, {}).get("ei", {})
-    idx = sorted(i for i in curve if "abs_rel" in curve[i])
-    if len(idx) >= 2:
-        ys = [curve[i]["abs_rel"] for i in idx]
-        slope = float(np.polyfit(idx, ys, 1)[0])
-        out.append({"claim": "E+I error rises with frame index (events and the copied frame drift apart)",
-                    "ours": f"abs rel {ys[0]:.3f} at index {idx[0]} -> {ys[-1]:.3f} at index {idx[-1]}, slope {slope:+.4f} per grid",
-                    "supported": bool(slope > 0 and ys[-1] > ys[0])})
-    else:
-        out.append({"claim": "E+I error rises with frame index", "ours": "E+I not evaluated", "supported": None})
-    f0, ei0 = a("ei-ff", 0), a("ei", 0)
-    if None not in (f0, ei0, r0):
-        out.append({"claim": "E+I no recurrence slightly better than E+I at index 0, RAM Net best (paper: 0.211 vs 0.216, RAM Net 0.198)",
-                    "ours": f"E+I no rec. {f0:.3f}, E+I {ei0:.3f}, RAM Net {r0:.3f}",
-                    "supported": bool(f0 < ei0 and r0 < f0)})
-    else:
-        out.append({"claim": "E+I no recurrence slightly better than E+I at index 0", "ours": "not all three evaluated", "supported": None})
-    const = ev["constant"].get(rate, {}).get("abs_rel")
-    beaten = {}
-    for m, curve in ev["per_index"].get(rate, {}).items():
-        if 0 in curve and const is not None:
-            beaten[m] = curve[0]["abs_rel"] < const
-    if beaten:
-        out.append({"claim": "(this project's check) every model beats the constant prediction on abs rel at index 0",
-                    "ours": ", ".join(f"{LABELS.get(m, m)} {'yes' if b else 'NO'}" for m, b in beaten.items()) + f" (constant {const:.3f})",
-                    "supported": all(beaten.values())})
-    return out
+def _region(region: list[float]) -> str:
+    lo, hi = region
+    return "> 0" if lo == 0 and math.isinf(hi) else (f"within ±{100 * hi:.0f}%" if lo == -hi else f"in ({_pct(lo)}, {_pct(hi)})")
+
+
+def _verdict_cell(score: dict[str, Any], *, with_detail: bool) -> str:
+    """``+9.1% [-3.0%, +20.2%]`` (and per-seed values, and what it was read from), then the verdict."""
+    interval = score["interval"]
+    text = _pct(score["effect"]) + (f" [{_pct(interval[0])}, {_pct(interval[1])}]" if interval else " (no interval)")
+    if score["per_seed"]:
+        text += "; seeds " + ", ".join(_pct(x) for x in score["per_seed"])
+    if with_detail:
+        text += f"; {score['detail']}"
+    v = score["verdict"]
+    return f"{text} | {'**contradicted**' if v == 'contradicted' else v}"
 
 
 def _json_ready(obj: Any) -> Any:
@@ -104,19 +78,24 @@ def _json_ready(obj: Any) -> Any:
 
 
 def _csv_text(ev: dict[str, Any]) -> str:
-    """``per_frame.csv``: one row per frame rate, model and frame index."""
+    """``per_frame.csv``: one row per seed, frame rate, model and frame index; with several seeds the
+    means over seeds first (seed ``mean``), then each seed's own rows."""
     cutoffs = [f"mae_{c:g}m" for c in CUTOFFS_M]
-    cols = ["frame_rate_hz", "model", "frame_index", "frames", *METRICS, *cutoffs, *[f"frames_{c}" for c in cutoffs]]
+    cols = ["seed", "frame_rate_hz", "model", "frame_index", "frames", *METRICS, *cutoffs, *[f"frames_{c}" for c in cutoffs]]
+    tables = [(s, e["per_index"]) for s, e in ev["per_seed"].items()]
+    if len(tables) > 1:
+        tables.insert(0, ("mean", ev["per_index"]))
     text = io.StringIO(newline="")
     w = csv.writer(text)
     w.writerow(cols)
-    for rate, models in ev["per_index"].items():
-        for model, curve in models.items():
-            for index, m in curve.items():
-                w.writerow([rate, model, index, *[m.get(c, "") for c in cols[3:]]])
-        const = ev["constant"].get(rate)
-        if const:
-            w.writerow([rate, "constant", "all", *[const.get(c, "") for c in cols[3:]]])
+    for seed, per_index in tables:
+        for rate, models in per_index.items():
+            for model, curve in models.items():
+                for index, m in curve.items():
+                    w.writerow([seed, rate, model, index, *[m.get(c, "") for c in cols[4:]]])
+            const = ev["constant"].get(rate)
+            if const:
+                w.writerow([seed, rate, "constant", "all", *[const.get(c, "") for c in cols[4:]]])
     return text.getvalue()
 
 
@@ -188,6 +167,32 @@ def _qualitative_figure(qualitative: list[dict[str, Any]], models: list[str], ma
     return _png(fig)
 
 
+def _claims_section(checked: list[dict[str, Any]], intervals: dict[str, Any]) -> list[str]:
+    """The claims table (abs rel, then the scale-free verdicts), how intervals and verdicts are read, each effect's definition."""
+    L = ["## Claims of the paper (Sec. V-A, V-B)\n",
+         f"Intervals: {intervals['description']} A verdict is read from the interval of the claim's effect: **supported** when it lies "
+         "inside the values that agree with the paper (for a direction, > 0), **contradicted** when it lies wholly outside them (the "
+         "opposite direction), **inconclusive** when it straddles the edge; untested where the run lacks a model or frame index. "
+         "The verdict column is abs rel's (the paper's metric); SI log and median-scaled abs rel, blind to the overall scale, say "
+         "whether the layout agrees where the scale does not. Effects in percent: definitions below the table.\n",
+         "| | claim | paper | abs rel: effect [interval] | verdict | " + " | ".join(f"{_METRIC_NAMES[m]} | verdict" for m in CLAIM_METRICS[1:]) + " |",
+         "|---|---|---|---|---|" + "---|---|" * (len(CLAIM_METRICS) - 1)]
+    for c in checked:
+        head = f"| {c['id']} ({c['section']}) | {c['claim']} | {c['paper']} | "
+        if not c["metrics"]:
+            L.append(head + "untested: the run lacks a model or frame index it needs | untested |" + " – | – |" * (len(CLAIM_METRICS) - 1))
+            continue
+        cells = [_verdict_cell(c["metrics"][m], with_detail=m == CLAIM_METRICS[0]) for m in CLAIM_METRICS]
+        L.append(head + " | ".join(cells) + " |")
+    L.append("\nEffects (m(X, n): the metric of model X at frame index n; K: grids per frame, 5 at 5 Hz and 25 at 1 Hz; "
+             "reduction of X against Y = 1 - m(X, n) / m(Y, n); relative change = m(X) / m(Y) - 1; relative trend = the least-squares "
+             "slope over the indices times their span, over the mean there; benchmark/claims.py):\n")
+    for c in checked:
+        L.append(f"- **{c['id']}** {c['effect_definition']}; agrees with the paper when {_region(c['region'])}.")
+    L.append("")
+    return L
+
+
 def _markdown(results: dict[str, Any]) -> str:
     ev, prof = results["evaluation"], results["config"]["profile"]
     rates = list(ev["per_index"])
@@ -197,7 +202,8 @@ def _markdown(results: dict[str, Any]) -> str:
     L.append(f"Data: `{results['data']['root']}` (dataset.json sha256 `{results['data']['manifest_sha256'][:16]}…`), "
              f"{len(results['data']['splits']['train'])} train / {len(results['data']['splits']['val'])} val / {len(results['data']['splits']['test'])} test sequences, "
              f"{prof['data']['width']}x{prof['data']['height']} at {prof['data']['rate_hz']} Hz. "
-             f"Models: base {prof['base_channels']} channels, {prof['num_encoders']} encoders; trained {prof['iterations']} iterations, "
+             f"Models: base {prof['base_channels']} channels, {prof['num_encoders']} encoders; trained {prof['iterations']} iterations "
+             f"with seed(s) {', '.join(map(str, ev['seeds']))}, "
              f"batch {prof['batch_size']}, crops {prof['crop'][0]}x{prof['crop'][1]}, Adam {prof['lr']:g}, samples of {prof['sequence_length']} packages, "
              f"SI loss lambda {prof['si_lambda']:g}{' (the paper: 1)' if prof['si_lambda'] != 1.0 else ''}.\n")
     if prof.get("notes"):
@@ -209,12 +215,7 @@ def _markdown(results: dict[str, Any]) -> str:
     L.append("Metrics in metres on pixels with ground truth below the max depth (sky excluded), per frame then averaged over frames; "
              "standard definitions (see benchmark/metrics.py for the released code's quirks). The paper's values are EventScape (CARLA) "
              "numbers from a full-size model: they are a reference for the shape of the results, not a target for this data.\n")
-    L.append("## Claims of the paper (Sec. V-A)\n")
-    L.append("| claim | this run | supported |\n|---|---|---|")
-    for c in results["claims"]:
-        s = {True: "yes", False: "**no**", None: "untested"}[c["supported"]]
-        L.append(f"| {c['claim']} | {c['ours']} | {s} |")
-    L.append("")
+    L += _claims_section(results["claims"], results["intervals"])
     const = ev["constant"]
     for n, rate in enumerate(rates):
         fig = "4b" if rate == 5.0 else ("4c" if rate == 1.0 else "")
@@ -263,11 +264,12 @@ def _markdown(results: dict[str, Any]) -> str:
         paper = PAPER["timing_ms_gpu"] if mo == "ramnet" else {}
         L.append(f"| {LABELS[mo]} | {_fmt(t.get('voxel'), 2)} | {_fmt(t.get('image'), 2)} | {_fmt(paper.get('voxel'), 2)} | {_fmt(paper.get('image'), 2)} |")
     L.append("\n## Training\n")
-    L.append("| model | parameters | iterations | best iteration (val loss) | s / iteration | samples (train / val) |\n|---|---:|---:|---:|---:|---:|")
+    L.append("| model | seed | parameters | iterations | best iteration (val loss) | s / iteration | samples (train / val) |\n"
+             "|---|---:|---:|---:|---:|---:|---:|")
     for mo in models:
-        t = results["training"].get(mo, {})
-        L.append(f"| {LABELS[mo]} | {t.get('parameters', 0):,} | {t.get('iterations')} | {t.get('best_iteration')} ({_fmt(t.get('best_val_loss'), 4)}) | "
-                 f"{_fmt(t.get('seconds_per_iteration'), 2)} | {t.get('train_samples')} / {t.get('val_samples')} |")
+        for seed, t in results["training"].get(mo, {}).items():
+            L.append(f"| {LABELS[mo]} | {seed} | {t.get('parameters', 0):,} | {t.get('iterations')} | {t.get('best_iteration')} "
+                     f"({_fmt(t.get('best_val_loss'), 4)}) | {_fmt(t.get('seconds_per_iteration'), 2)} | {t.get('train_samples')} / {t.get('val_samples')} |")
     L.append("\nSelection: the checkpoint with the lowest loss on the town-5 validation area; scored on the town-5 test area.\n")
     L.append("Figures: fig4b.png, fig4c.png (abs rel per frame index), qualitative.png (events, frame, ground truth, predictions).\n")
     return "\n".join(L) + "\n"
@@ -284,7 +286,8 @@ def write_report(run_dir: Path, results: dict[str, Any]) -> dict[str, Path]:
     run_dir = Path(run_dir)
     ev = results["evaluation"]
     qualitative = ev.pop("qualitative", [])
-    results["claims"] = claims(ev)
+    results["claims"], resampling = check_claims(ev)
+    results["intervals"] = resampling.to_dict()
     contents = {RESULTS_NAME: (json.dumps(_json_ready(results), indent=1) + "\n").encode(),
                 "results.md": _markdown(results).encode(), "per_frame.csv": _csv_text(ev).encode()}
     rates = list(ev["per_index"])

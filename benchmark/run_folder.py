@@ -1,10 +1,12 @@
 """The run folder (``--out``), checked before any work starts: a rerun never fails after the data stage.
 
-A run folder belongs to one profile and seed: ``benchmark run`` continues it (finished models are
-reused, a model's training resumes from its ``last.pt``) only with the settings it was made with.
-:func:`check_run_folder` reads what a rerun would read (``results.json``, each model's ``last.pt``
-and ``done.json``, the ``best.pt`` of finished models) and checks that the folder can be written,
-leaving nothing behind, so a refused run leaves no trace.
+A run folder belongs to one profile: ``benchmark run`` continues it (finished models are reused, a
+model's training resumes from its ``last.pt``) only with the settings it was made with. Each model
+and seed has its own folder (:func:`benchmark.train.model_dir`), so a run with more seeds adds
+folders beside the finished ones. :func:`check_run_folder` reads what a rerun would read
+(``results.json``, the ``last.pt`` and ``done.json`` of each model and seed the profile trains, the
+``best.pt`` of finished ones) and checks that the folder can be written, leaving nothing behind, so a
+refused run leaves no trace.
 """
 
 import json
@@ -15,7 +17,7 @@ from typing import Any
 from benchmark.errors import RunFolderError
 from benchmark.profiles import MODEL_NAMES, Profile
 from benchmark.report import RESULTS_FORMAT, RESULTS_NAME
-from benchmark.train import check_model_folder, check_settings, fingerprint, model_dir
+from benchmark.train import MODEL_FILES, check_model_folder, check_settings, fingerprint, model_dir
 
 __all__ = ["check_run_folder"]
 
@@ -41,8 +43,8 @@ def _check_writable(run_dir: Path) -> None:
             folder.rmdir()
 
 
-def _recorded_results(path: Path, run_dir: Path) -> dict[str, Any]:
-    """The settings a ``results.json`` records (``fingerprint``, ``seed``), as in a model's files.
+def _recorded_results(path: Path) -> dict[str, Any]:
+    """The settings a ``results.json`` records (``fingerprint``), as in a model's files.
 
     Raises:
         RunFolderError: the file is not a results file of ``benchmark run``, which the run would replace.
@@ -56,11 +58,26 @@ def _recorded_results(path: Path, run_dir: Path) -> dict[str, Any]:
                              f"would replace it; choose another --out, or move that file away")
     config = results.get("config") if isinstance(results.get("config"), dict) else {}
     profile = config.get("profile") if isinstance(config.get("profile"), dict) else {}
-    return {"fingerprint": fingerprint(profile), "seed": config.get("seed")}
+    return {"fingerprint": fingerprint(profile)}
 
 
-def check_run_folder(run_dir: Path, profile: Profile, seed: int) -> None:
-    """Refuse, before any data is generated, a ``--out`` this run cannot write or continue.
+def _check_layout(run_dir: Path) -> None:
+    """Refuse a run folder of a version that kept a model's files in ``models/<name>/`` itself (one seed).
+
+    Raises:
+        RunFolderError: naming the first such file and the fix.
+    """
+    for name in MODEL_NAMES:
+        for file in MODEL_FILES:
+            path = model_dir(run_dir, name, 0).parent / file  # models/<name>/, above its seeds' folders
+            if path.exists():
+                raise RunFolderError(f"{path}: from an older `benchmark run` (one seed per model; now models/{name}/seed_<seed>/); "
+                                     f"choose another --out, or delete {run_dir} to start over")
+
+
+def check_run_folder(run_dir: Path, profile: Profile) -> None:
+    """Refuse, before any data is generated, a ``--out`` this run (``profile``, each of ``profile.seeds``)
+    cannot write or continue.
 
     Raises:
         RunFolderError, FormatError: the folder is not writable, holds a run with other settings, or
@@ -71,7 +88,9 @@ def check_run_folder(run_dir: Path, profile: Profile, seed: int) -> None:
     _check_writable(run_dir)
     results = run_dir / RESULTS_NAME
     if results.exists():
-        check_settings(results, _recorded_results(results, run_dir), profile, seed, run_dir)
-    for name in MODEL_NAMES:  # every model's folder, also of models this run does not train: it is one run
-        if model_dir(run_dir, name).is_dir():
-            check_model_folder(model_dir(run_dir, name), profile, seed, run_dir)
+        check_settings(results, _recorded_results(results), profile, None, run_dir)
+    _check_layout(run_dir)
+    for name in MODEL_NAMES:  # every model's folders, also of models this run does not train: it is one run
+        for seed in profile.seeds:
+            if model_dir(run_dir, name, seed).is_dir():
+                check_model_folder(model_dir(run_dir, name, seed), profile, seed, run_dir)

@@ -3,26 +3,36 @@
 Protocol: a sample is ``sequence_length`` packages (10 in the paper: 5 voxel grids at 25 Hz, then the
 frame; frames at 5 Hz), with one random crop and flip for the whole sample; the state starts at zero
 (E+I: with the frame before the sample as its "last seen frame") and the loss is backpropagated
-through the whole sample. Loss: SI + 0.25 multi-scale gradient on normalised log depth, at every
-package's frame time (:func:`ramnet.sequence_loss`), for RAM Net on its two predictions there (after
-the 5th grid and after the frame; same label), **averaged** as the paper says (the released code sums
-them with weights 1, 1: with Adam the two differ only through epsilon). Adam, one step per batch.
-Selection: the checkpoint with the lowest validation loss (validation area of town 5, full frames, no
-flip), evaluated every ``val_every`` iterations and at the end.
+through the whole sample. Loss: SI + multi-scale gradient on normalised log depth, at every
+package's frame time (:func:`ramnet.sequence_loss`), the gradient term weighted as the released
+code does by default (0.25 summed over the batch: ``Profile.grad_weight_per_image``); for RAM Net on
+its two predictions there (after the 5th grid and after the frame; same label), **averaged** as the
+paper says (the released code sums them with weights 1, 1: with Adam the two differ only through
+epsilon). Adam, one step per batch, the learning rate halved every ``lr_halve_every`` iterations
+(the released config: every 100 of 201 epochs). Selection: the checkpoint with the lowest
+validation loss (``val_samples`` samples every ``val_step`` packages of the validation area of town
+5, full frames, no flip), evaluated every ``val_every`` iterations and at the end.
+
+Execution (:mod:`ramnet.execution`, ``Profile.precision``, ``channels_last``, ``loader_workers``):
+device "auto" is CUDA where torch sees one; bf16 autocast and channels-last change how, not what, is
+computed; batches are assembled by ``loader_workers`` DataLoader processes ahead of the training
+loop, each batch the same whichever process built it.
 
 Determinism: the weights come from ``torch.manual_seed(seed)`` (released ``train.py:203``); the batch of
 iteration ``i`` is fixed by ``(seed, epoch)`` permutations and the dataset's ``(seed, epoch, index)``
-augmentation, so it depends on nothing else. ``last.pt`` (every ``checkpoint_every`` iterations)
-holds weights, optimizer, iteration, RNG state, the selection so far and the training settings; a
-rerun with the same settings resumes from it and ends with the same weights as an uninterrupted run
-(raising only ``iterations`` continues a finished run; other changed settings are an error). Checkpoints are plain state dicts, loaded with
+augmentation, so it depends on nothing else (not on the worker count either). ``last.pt`` (every
+``checkpoint_every`` iterations) holds weights, optimizer, learning-rate schedule, iteration, RNG
+state, the selection so far and the training settings; a rerun with the same settings resumes from
+it and ends with the same weights as an uninterrupted run (raising only ``iterations`` continues a
+finished run; other changed settings are an error). Checkpoints are plain state dicts, loaded with
 ``weights_only=True`` and written whole or not at all (a temporary name, then a rename), as is every
 other file here: a kill or a full disk leaves the previous file. A resume first drops the lines of
 ``history.jsonl`` past the checkpoint, so the history holds each iteration once.
 
-Files under ``RUN_DIR/models/<name>/``: ``last.pt``, ``best.pt`` and ``final.pt`` (the last two are
-:func:`ramnet.save_checkpoint` files), ``history.jsonl`` (losses), ``done.json``; TensorBoard logs in
-``RUN_DIR/tensorboard/<name>`` when ``tensorboard`` is installed.
+Files under ``RUN_DIR/models/<name>/seed_<seed>/`` (:func:`model_dir`): ``last.pt``, ``best.pt`` and
+``final.pt`` (the last two are :func:`ramnet.save_checkpoint` files), ``history.jsonl`` (losses,
+learning rate), ``done.json``; TensorBoard logs in ``RUN_DIR/tensorboard/<name>/seed_<seed>`` when
+``tensorboard`` is installed.
 """
 
 import json
@@ -31,33 +41,43 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Optional, Union
 
 import numpy as np
 import torch
+from torch.utils.data import DataLoader, Dataset
 from tqdm import tqdm
 
 import ramnet
 from ramnet.baselines import RecurrentUNetState
 from ramnet.checkpoint import load_state, save_state
 from ramnet.datasets import SequenceDataset
+from ramnet.execution import autocast, place_model, resolve_device
 from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
 from benchmark.errors import DatasetError, RunFolderError, write_atomic, writing
-from benchmark.profiles import Profile
+from benchmark.profiles import Profile, get_profile
 
-__all__ = ["train_model", "train_step", "training_samples", "training_batch", "model_dir", "build", "collate", "run_model",
-           "fingerprint", "check_settings", "check_model_folder", "TRAIN_FORMAT", "BEST_NAME"]
+__all__ = ["train_model", "train_task", "train_step", "training_samples", "training_batch", "training_loader", "model_dir",
+           "build", "collate", "run_model", "fingerprint", "check_settings", "check_model_folder", "TRAIN_FORMAT", "BEST_NAME",
+           "MODEL_FILES"]
 
 log = logging.getLogger(__name__)
 
 TRAIN_FORMAT = "benchmark-train-state/1"
 LAST_NAME, BEST_NAME, FINAL_NAME, DONE_NAME, HISTORY_NAME = "last.pt", "best.pt", "final.pt", "done.json", "history.jsonl"
+#: the files training writes in a model's folder
+MODEL_FILES = (LAST_NAME, BEST_NAME, FINAL_NAME, DONE_NAME, HISTORY_NAME)
+#: Profile fields a run may change and still continue another's files: the count (raising it continues
+#: a finished run), the notes, which seeds are trained (each has its own folder), the batch builders
+#: (the batches are the same whoever builds them)
+_NOT_FINGERPRINTED = ("iterations", "notes", "seeds", "loader_workers")
 
 
-def model_dir(run_dir: Path, name: str) -> Path:
-    return Path(run_dir) / "models" / name
+def model_dir(run_dir: Path, name: str, seed: int) -> Path:
+    """The folder of model ``name`` trained with ``seed``: ``RUN_DIR/models/<name>/seed_<seed>``."""
+    return Path(run_dir) / "models" / name / f"seed_{seed}"
 
 
 def build(name: str, profile: Profile, seed: int) -> torch.nn.Module:
@@ -84,11 +104,20 @@ def run_model(model: torch.nn.Module, batch: dict[str, torch.Tensor]) -> torch.T
     return predictions
 
 
-def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: float) -> torch.Tensor:
+def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: float, grad_weight: float = 0.25,
+          precision: str = "fp32") -> torch.Tensor:
+    """The training loss of ``batch``, a mean over its samples: ``grad_weight`` is per image
+    (``Profile.grad_weight_per_image``); the forward pass in ``precision``, the loss in float32."""
+    with autocast(batch["depth"].device, precision):
+        predictions = run_model(model, batch)
     steps = model.num_supervised_steps
-    loss = ramnet.sequence_loss(run_model(model, batch), batch["depth"], batch["valid"], num_supervised_steps=steps,
-                                n_lambda=si_lambda)
+    loss = ramnet.sequence_loss(predictions.float(), batch["depth"], batch["valid"], num_supervised_steps=steps,
+                                grad_weight=grad_weight, n_lambda=si_lambda)
     return loss / steps  # RAM Net: the two losses at the frame time averaged (Sec. V-A)
+
+
+def _profile_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], profile: Profile) -> torch.Tensor:
+    return _loss(model, batch, profile.si_lambda, profile.grad_weight_per_image, profile.precision)
 
 
 def training_samples(profile: Profile, data_root: Path, event_input: str, seed: int) -> SequenceDataset:
@@ -98,9 +127,9 @@ def training_samples(profile: Profile, data_root: Path, event_input: str, seed: 
 
 
 def train_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, torch.Tensor],
-               si_lambda: float) -> torch.Tensor:
-    """One update: loss over the whole sample, full backpropagation, one Adam step; returns the loss."""
-    loss = _loss(model, batch, si_lambda)
+               profile: Profile) -> torch.Tensor:
+    """One update: the profile's loss over the whole sample, full backpropagation, one Adam step; returns the loss."""
+    loss = _profile_loss(model, batch, profile)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -118,12 +147,51 @@ def _batch_indices(iteration: int, batch_size: int, n: int, seed: int) -> list[t
     return out
 
 
-def _load_batch(ds: SequenceDataset, picks: list[tuple[int, int]], device: torch.device) -> dict[str, torch.Tensor]:
+def _collated(ds: SequenceDataset, picks: list[tuple[int, int]]) -> dict[str, torch.Tensor]:
+    """The batch of the ``(epoch, index)`` samples ``picks``, on the CPU."""
     items = []
     for epoch, index in picks:
         ds.set_epoch(epoch)
         items.append(ds[index])
-    return {k: v.to(device) for k, v in collate(items).items()}
+    return collate(items)
+
+
+def _to(batch: dict[str, torch.Tensor], device: torch.device) -> dict[str, torch.Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _load_batch(ds: SequenceDataset, picks: list[tuple[int, int]], device: torch.device) -> dict[str, torch.Tensor]:
+    return _to(_collated(ds, picks), device)
+
+
+class _TrainingOrder:
+    """The ``(epoch, index)`` picks of every 0-based iteration, by index: ``order[i]`` (picklable, for workers)."""
+
+    def __init__(self, n: int, batch_size: int, seed: int) -> None:
+        self.n, self.batch_size, self.seed = n, batch_size, seed
+
+    def __getitem__(self, iteration: int) -> list[tuple[int, int]]:
+        return _batch_indices(iteration, self.batch_size, self.n, self.seed)
+
+
+class _Batches(Dataset):
+    """Item ``i``: the collated batch of ``picks[i]``, a pure function of ``i``, so it is the same
+    whichever DataLoader process builds it."""
+
+    def __init__(self, ds: SequenceDataset, picks: Union[_TrainingOrder, list[list[tuple[int, int]]]]) -> None:
+        self.ds, self.picks = ds, picks
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return _collated(self.ds, self.picks[i])
+
+
+def _loader(batches: _Batches, indices: Union[range, list[int]], workers: int, device: torch.device) -> DataLoader:
+    """The batches ``indices`` in that order, built by ``workers`` processes ahead of the consumer (0: by it).
+
+    Its own generator, so iterating draws nothing from torch's global RNG (saved in ``last.pt``).
+    """
+    return DataLoader(batches, batch_size=None, sampler=indices, num_workers=workers, pin_memory=device.type == "cuda",
+                      generator=torch.Generator())
 
 
 def training_batch(ds: SequenceDataset, iteration: int, batch_size: int, seed: int, device: torch.device) -> dict[str, torch.Tensor]:
@@ -132,19 +200,26 @@ def training_batch(ds: SequenceDataset, iteration: int, batch_size: int, seed: i
     It depends only on ``seed``, the iteration and the dataset (module docstring, Determinism), so a
     resumed run and ``perf/bench_train.py`` get the batches an uninterrupted run gets.
     """
-    return _load_batch(ds, _batch_indices(iteration, batch_size, len(ds), seed), device)
+    return _load_batch(ds, _TrainingOrder(len(ds), batch_size, seed)[iteration], device)
+
+
+def training_loader(ds: SequenceDataset, iterations: range, batch_size: int, seed: int, workers: int,
+                    device: torch.device) -> DataLoader:
+    """The batches of ``iterations`` (each :func:`training_batch`'s, on the CPU), built by ``workers`` processes."""
+    return _loader(_Batches(ds, _TrainingOrder(len(ds), batch_size, seed)), iterations, workers, device)
 
 
 def fingerprint(profile: dict[str, Any]) -> str:
-    """The training settings (``Profile.to_dict()``) a checkpoint must share to be resumed: all but the
-    iteration count and the notes."""
-    settings = {k: v for k, v in profile.items() if k not in ("iterations", "notes")}
+    """The training settings (``Profile.to_dict()``) a checkpoint must share to be resumed: all but
+    the iteration count, the notes, the seeds and the loader workers (``_NOT_FINGERPRINTED``)."""
+    settings = {k: v for k, v in profile.items() if k not in _NOT_FINGERPRINTED}
     return json.dumps(settings, sort_keys=True)
 
 
-def _settings_differ(recorded_fingerprint: Optional[str], recorded_seed: Any, profile: Profile, seed: int) -> list[str]:
+def _settings_differ(recorded_fingerprint: Optional[str], recorded_seed: Any, profile: Profile, seed: Optional[int]) -> list[str]:
     """What differs between the settings a run's file records and this run's, as the user would change
-    it (``--profile``, ``--seed``); empty when this run may continue it. No fingerprint (older files): same."""
+    it (``--profile``, the seed); empty when this run may continue it. No fingerprint (older files): same.
+    ``seed`` None: any seed (a file of the whole run, not of one seed's model)."""
     differences = []
     if recorded_fingerprint is not None and recorded_fingerprint != fingerprint(profile.to_dict()):
         try:
@@ -153,8 +228,8 @@ def _settings_differ(recorded_fingerprint: Optional[str], recorded_seed: Any, pr
             name = None
         differences.append(f"profile {name} (this run: --profile {profile.name})" if name != profile.name
                            else f"other settings of profile {name} (changed since it was written)")
-    if recorded_seed != seed:
-        differences.append(f"seed {recorded_seed} (this run: --seed {seed})")
+    if seed is not None and recorded_seed != seed:
+        differences.append(f"seed {recorded_seed} (this folder: seed {seed})")
     return differences
 
 
@@ -169,8 +244,9 @@ def _save_ramnet(model: torch.nn.Module, path: Path, extra: dict[str, Any]) -> N
 
 
 def _folder_fix(out: Path) -> str:
-    """The fix for a damaged or foreign file in a model's folder: train that model again, or run elsewhere."""
-    return f"delete {out} to train {out.name} again, or choose another --out"
+    """The fix for a damaged or foreign file in a model's folder (:func:`model_dir`): train that model
+    with that seed again, or run elsewhere."""
+    return f"delete {out} to train {out.parent.name} ({out.name}) again, or choose another --out"
 
 
 def _read_train_state(out: Path, *, map_location: Any = "cpu") -> Optional[dict[str, Any]]:
@@ -209,8 +285,9 @@ def _read_done(out: Path) -> Optional[dict[str, Any]]:
     return summary
 
 
-def check_settings(path: Path, recorded: dict[str, Any], profile: Profile, seed: int, run_dir: Path) -> None:
-    """Refuse to continue a file written by a run with other settings (``last.pt``, ``done.json``, ``results.json``).
+def check_settings(path: Path, recorded: dict[str, Any], profile: Profile, seed: Optional[int], run_dir: Path) -> None:
+    """Refuse to continue a file written by a run with other settings (``last.pt``, ``done.json``: of one
+    seed; ``results.json``: ``seed`` None).
 
     Raises:
         RunFolderError: naming the file, what differs, and the fix.
@@ -237,30 +314,35 @@ def check_model_folder(out: Path, profile: Profile, seed: int, run_dir: Path) ->
         ramnet.load_checkpoint(out / BEST_NAME, fix=_folder_fix(out))
 
 
-def _tensorboard(run_dir: Path, name: str, purge_step: int):
+def _tensorboard(run_dir: Path, name: str, seed: int, purge_step: int):
     try:
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:  # tensorboard is optional: history.jsonl has the same numbers
         log.warning("tensorboard not installed (pip install tensorboard): losses only in history.jsonl")
         return None
-    return SummaryWriter(log_dir=str(Path(run_dir) / "tensorboard" / name), purge_step=purge_step)
+    return SummaryWriter(log_dir=str(Path(run_dir) / "tensorboard" / name / f"seed_{seed}"), purge_step=purge_step)
+
+
+def validation_indices(n: int, count: int) -> list[int]:
+    """``count`` of the ``n`` validation samples, evenly spread from the first to the last (all if fewer)."""
+    return sorted({int(i) for i in np.linspace(0, n - 1, min(count, n))})
 
 
 @torch.no_grad()
-def validation_loss(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], device: torch.device,
-                    si_lambda: float) -> float:
-    """Mean loss over the validation samples ``indices`` (full frames, no flip), in eval mode."""
+def validation_losses(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], profile: Profile,
+                      device: torch.device) -> list[float]:
+    """The loss of each validation sample ``indices`` (full frames, no flip), in eval mode: the training
+    loss of a batch of one, the gradient term weighted per image as in training."""
     model.eval()
-    total = 0.0
-    for i in indices:
-        total += float(_loss(model, _load_batch(ds, [(0, i)], device), si_lambda))
+    batches = _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device)
+    losses = [float(_profile_loss(model, _to(batch, device), profile)) for batch in batches]
     model.train()
-    return total / max(len(indices), 1)
+    return losses
 
 
 @dataclass
 class _Job:
-    """One model's training: the net, its optimizer, its data and where its files go."""
+    """One model's training: the net, its optimizer and schedule, its data and where its files go."""
 
     name: str
     profile: Profile
@@ -269,6 +351,7 @@ class _Job:
     device: torch.device
     model: torch.nn.Module
     optimizer: torch.optim.Optimizer
+    schedule: torch.optim.lr_scheduler.LRScheduler
     train_ds: SequenceDataset
     val_ds: SequenceDataset
     val_indices: list[int]
@@ -276,8 +359,8 @@ class _Job:
 
 @dataclass
 class _Standing:
-    """Where training stands, what ``last.pt`` carries besides weights, Adam state and RNG: iterations
-    done, the selection so far, the seconds spent."""
+    """Where training stands, what ``last.pt`` carries besides weights, Adam state, schedule and RNG:
+    iterations done, the selection so far, the seconds spent."""
 
     iteration: int = 0
     best_val: float = float("inf")
@@ -294,21 +377,28 @@ def _finished(out: Path, profile: Profile, seed: int) -> Optional[dict[str, Any]
     return summary
 
 
+def _lr_schedule(optimizer: torch.optim.Optimizer, profile: Profile) -> torch.optim.lr_scheduler.StepLR:
+    """The learning rate halved every ``profile.lr_halve_every`` iterations (stepped once per iteration);
+    constant where that is None. The released config: ExponentialLR(0.5) every 100 epochs."""
+    every = profile.lr_halve_every
+    return torch.optim.lr_scheduler.StepLR(optimizer, step_size=every or 1, gamma=0.5 if every else 1.0)
+
+
 def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int, device: torch.device) -> _Job:
-    """The seeded net on ``device``, Adam, the training samples and the validation samples scored at each validation."""
-    model = build(name, profile, seed).to(device)
+    """The seeded net on ``device``, Adam and its schedule, the training samples and the validation samples scored at each validation."""
+    model = place_model(build(name, profile, seed), device, channels_last=profile.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
     train_ds = training_samples(profile, data_root, model.event_input, seed)
-    val_ds = SequenceDataset(data_root, "val", step=profile.step, crop_size=None, hflip=False,
+    val_ds = SequenceDataset(data_root, "val", step=profile.val_step, crop_size=None, hflip=False,
                              sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
     if len(train_ds) == 0 or len(val_ds) == 0:
         raise DatasetError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
-    val_indices = sorted({int(i) for i in np.linspace(0, len(val_ds) - 1, min(profile.val_samples, len(val_ds)))})
-    return _Job(name, profile, seed, out, device, model, optimizer, train_ds, val_ds, val_indices)
+    return _Job(name, profile, seed, out, device, model, optimizer, _lr_schedule(optimizer, profile), train_ds, val_ds,
+                validation_indices(len(val_ds), profile.val_samples))
 
 
 def _resume(job: _Job, run_dir: Path) -> _Standing:
-    """Load ``last.pt`` into the job's net, optimizer and torch RNG if there is one; where training stands.
+    """Load ``last.pt`` into the job's net, optimizer, schedule and torch RNG if there is one; where training stands.
 
     ``history.jsonl`` is cut back to the iterations the checkpoint holds (all of it without one).
     """
@@ -319,10 +409,11 @@ def _resume(job: _Job, run_dir: Path) -> _Standing:
     check_settings(job.out / LAST_NAME, saved, job.profile, job.seed, run_dir)
     job.model.load_state_dict(saved["model"])
     job.optimizer.load_state_dict(saved["optimizer"])
+    job.schedule.load_state_dict(saved["schedule"])
     torch.set_rng_state(saved["torch_rng"].cpu())
     standing = _Standing(int(saved["iteration"]), float(saved["best_val"]), int(saved["best_iteration"]), float(saved["seconds"]))
     _trim_history(job.out / HISTORY_NAME, standing.iteration)
-    log.info("%s: resumed from %s at iteration %d", job.name, job.out / LAST_NAME, standing.iteration)
+    log.info("%s seed %d: resumed from %s at iteration %d", job.name, job.seed, job.out / LAST_NAME, standing.iteration)
     return standing
 
 
@@ -351,14 +442,15 @@ def _save_last(job: _Job, standing: _Standing) -> None:
     """``last.pt``: everything a rerun needs to continue as if never stopped (settings checked by :func:`_resume`)."""
     _save_state({"format": TRAIN_FORMAT, "profile": job.profile.name, "fingerprint": fingerprint(job.profile.to_dict()),
                  "seed": job.seed, "iteration": standing.iteration, "model": job.model.state_dict(),
-                 "optimizer": job.optimizer.state_dict(), "torch_rng": torch.get_rng_state(), "best_val": standing.best_val,
+                 "optimizer": job.optimizer.state_dict(), "schedule": job.schedule.state_dict(),
+                 "torch_rng": torch.get_rng_state(), "best_val": standing.best_val,
                  "best_iteration": standing.best_iteration, "seconds": standing.seconds}, job.out / LAST_NAME)
 
 
 def _validate(job: _Job, standing: _Standing) -> float:
     """Validation loss now; a new lowest one becomes the selection and is written to ``best.pt``."""
     step = standing.iteration
-    val = validation_loss(job.model, job.val_ds, job.val_indices, job.device, job.profile.si_lambda)
+    val = float(np.mean(validation_losses(job.model, job.val_ds, job.val_indices, job.profile, job.device)))
     if val < standing.best_val:
         standing.best_val, standing.best_iteration = val, step
         _save_ramnet(job.model, job.out / BEST_NAME, {"iteration": step, "val_loss": val, "seed": job.seed})
@@ -368,28 +460,31 @@ def _validate(job: _Job, standing: _Standing) -> float:
 def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional[int], show: bool) -> bool:
     """Train from ``standing.iteration`` to the profile's count; False if stopped by ``stop_after`` first.
 
-    Per iteration: one :func:`train_step` on :func:`training_batch`, a line in ``history.jsonl``, and
-    every ``val_every`` / ``checkpoint_every`` iterations (and at the end) validation and ``last.pt``.
+    Per iteration: one :func:`train_step` on :func:`training_batch`'s batch (built ahead by the
+    loader), a learning-rate step, a line in ``history.jsonl``, and every ``val_every`` /
+    ``checkpoint_every`` iterations (and at the end) validation and ``last.pt``.
     """
     profile = job.profile
-    writer = _tensorboard(run_dir, job.name, purge_step=standing.iteration + 1)
+    stop = profile.iterations if stop_after is None else max(min(stop_after, profile.iterations), standing.iteration)
+    batches = iter(training_loader(job.train_ds, range(standing.iteration, stop), profile.batch_size, job.seed,
+                                   profile.loader_workers, job.device))
+    writer = _tensorboard(run_dir, job.name, job.seed, purge_step=standing.iteration + 1)
     history_path = job.out / HISTORY_NAME
     with writing(history_path):
         history = open(history_path, "a")
     job.model.train()
-    bar = tqdm(total=profile.iterations, initial=standing.iteration, desc=f"train {job.name}", unit="it", dynamic_ncols=True,
-               disable=not show)
+    bar = tqdm(total=profile.iterations, initial=standing.iteration, desc=f"train {job.name} seed {job.seed}", unit="it",
+               dynamic_ncols=True, disable=not show)
     try:
-        for it in range(standing.iteration, profile.iterations):
-            if stop_after is not None and it >= stop_after:
-                return False
+        for it in range(standing.iteration, stop):
             t0 = time.perf_counter()
-            batch = training_batch(job.train_ds, it, profile.batch_size, job.seed, job.device)
-            loss = train_step(job.model, job.optimizer, batch, profile.si_lambda)
+            lr = job.schedule.get_last_lr()[0]
+            loss = train_step(job.model, job.optimizer, _to(next(batches), job.device), profile)
+            job.schedule.step()
             standing.seconds += time.perf_counter() - t0
             standing.iteration = step = it + 1
             loss_value = loss.item()
-            record: dict[str, Any] = {"iteration": step, "loss": loss_value}
+            record: dict[str, Any] = {"iteration": step, "loss": loss_value, "lr": lr}
             if writer is not None:
                 writer.add_scalar("loss/train", loss_value, step)
             if step % profile.val_every == 0 or step == profile.iterations:
@@ -404,16 +499,17 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
             if step % profile.checkpoint_every == 0 or step == profile.iterations:
                 _save_last(job, standing)
     finally:
+        del batches  # stops the loader's workers
         bar.close()
         with writing(history_path):  # the last line may still be buffered
             history.close()
         if writer is not None:
             writer.close()
-    return True
+    return standing.iteration == profile.iterations
 
 
 def _summary(job: _Job, standing: _Standing) -> dict[str, Any]:
-    """``done.json``: what was trained, the selection, the cost."""
+    """``done.json``: what was trained and how, the selection, the cost."""
     iterations = job.profile.iterations
     return {
         "model": job.name,
@@ -427,6 +523,9 @@ def _summary(job: _Job, standing: _Standing) -> dict[str, Any]:
         "train_samples": len(job.train_ds),
         "val_samples": len(job.val_indices),
         "device": str(job.device),
+        "precision": job.profile.precision,
+        "channels_last": job.profile.channels_last,
+        "loader_workers": job.profile.loader_workers,
         "threads": torch.get_num_threads(),
         "fingerprint": fingerprint(job.profile.to_dict()),
     }
@@ -438,28 +537,29 @@ def train_model(
     data_root: Path,
     run_dir: Path,
     *,
-    seed: int = 0,
-    device: str = "cpu",
+    seed: int,
+    device: str = "auto",
     stop_after: Optional[int] = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Train model ``name`` under ``profile``; resume from ``last.pt`` if there is one.
+    """Train model ``name`` with ``seed`` under ``profile`` in :func:`model_dir`; resume from its ``last.pt`` if there is one.
 
     Args:
+        device: a torch device, or "auto": CUDA where torch sees a GPU, else the CPU.
         stop_after: stop (as if interrupted) once this many iterations in total are done; for tests.
 
     Returns:
         the ``done.json`` summary (iterations, best iteration and validation loss, seconds per
         iteration, parameters), or ``{"interrupted": True, ...}`` when stopped by ``stop_after``.
     """
-    out = model_dir(run_dir, name)
+    out = model_dir(run_dir, name, seed)
     with writing(out):
         out.mkdir(parents=True, exist_ok=True)
     summary = _finished(out, profile, seed)
     if summary is not None:
-        log.info("%s: already trained (%s), skipped", name, out / DONE_NAME)
+        log.info("%s seed %d: already trained (%s), skipped", name, seed, out / DONE_NAME)
         return summary
-    job = _prepare(name, profile, data_root, out, seed, torch.device(device))
+    job = _prepare(name, profile, data_root, out, seed, resolve_device(device))
     standing = _resume(job, Path(run_dir))
     if not _iterate(job, standing, run_dir, stop_after, show=progress):
         return {"interrupted": True, "iteration": standing.iteration}
@@ -469,10 +569,9 @@ def train_model(
     return summary
 
 
-def train_task(name: str, profile_name: str, data_root: str, run_dir: str, seed: int, threads: int) -> dict[str, Any]:
-    """One model's training as a self-contained task (a Ray task with one GPU, or a local call)."""
-    from benchmark.profiles import get_profile
-
+def train_task(name: str, profile: Union[Profile, str], data_root: str, run_dir: str, seed: int, threads: int) -> dict[str, Any]:
+    """One model's training with one seed as a self-contained task (a Ray task with one GPU, or a local
+    call); ``profile``: a Profile (with the run's overrides) or a profile's name."""
     torch.set_num_threads(threads)
-    device = "cuda" if torch.cuda.is_available() else "cpu"
-    return train_model(name, get_profile(profile_name), Path(data_root), Path(run_dir), seed=seed, device=device, progress=False)
+    profile = get_profile(profile) if isinstance(profile, str) else profile
+    return train_model(name, profile, Path(data_root), Path(run_dir), seed=seed, device="auto", progress=False)

@@ -5,6 +5,7 @@ Usage::
     .venv/bin/python perf/bench_ramnet.py                     # CPU, torch threads 1 and 2, every model
     .venv/bin/python perf/bench_ramnet.py --device cuda       # a GPU (also run automatically if one exists)
     .venv/bin/python perf/bench_ramnet.py --models ramnet --threads 1 --repeats 20 --json out.json
+    .venv/bin/python perf/bench_ramnet.py --device cuda --precision fp32 bf16 --channels-last   # a GPU's fast paths
 
 One "update" is what the network does when an input arrives *including the prediction*, as the
 paper times it (Sec. V-D: 3.08 ms per voxel grid, 3.14 ms per image on a Quadro RTX 8000):
@@ -15,7 +16,8 @@ paper times it (Sec. V-D: 3.08 ms per voxel grid, 3.14 ms per image on a Quadro 
 * ei-ff: one forward pass on a 200 ms grid stacked with the frame (only at frame times).
 
 Default size 256x512 (EventScape's full frame), batch 1, random inputs, base 32, 3 encoders,
-``torch.inference_mode``. It also times building one package's 5 voxel grids from 1e5 and 1e6
+``torch.inference_mode``, float32 NCHW unless ``--precision bf16`` (autocast) or ``--channels-last``
+(:mod:`ramnet.execution`, as ``benchmark run`` uses them). It also times building one package's 5 voxel grids from 1e5 and 1e6
 random events (``ramnet.voxel_grids_by_time``). Figures are the median of ``--repeats`` timed calls after ``--warmup``.
 """
 
@@ -30,6 +32,7 @@ import numpy as np
 import torch
 
 import ramnet
+from ramnet.execution import PRECISIONS, autocast, place_model
 from ramnet.representations import voxel_grids_by_time
 
 
@@ -49,10 +52,11 @@ def _timed(fn: Callable[[], object], device: torch.device, warmup: int, repeats:
     return statistics.median(times)
 
 
-def _steps(name: str, model: torch.nn.Module, height: int, width: int, device: torch.device) -> dict[str, Callable[[], object]]:
-    """The callables to time, by input kind ("voxel", "image")."""
-    voxel = torch.randn(1, 5, height, width, device=device)
-    image = torch.rand(1, 1, height, width, device=device)
+def _steps(name: str, model: torch.nn.Module, height: int, width: int, device: torch.device,
+           memory_format: torch.memory_format) -> dict[str, Callable[[], object]]:
+    """The callables to time, by input kind ("voxel", "image"); inputs in ``memory_format``."""
+    voxel = torch.randn(1, 5, height, width, device=device).contiguous(memory_format=memory_format)
+    image = torch.rand(1, 1, height, width, device=device).contiguous(memory_format=memory_format)
     if name == "ramnet":
         state = {"s": model.update_image(image, model.update_events(voxel, None))}
 
@@ -95,11 +99,29 @@ def _time_voxel_grids(height: int, width: int, repeats: int) -> list[dict[str, o
     return rows
 
 
+def _time_model(name: str, device: torch.device, threads: int, precision: str, args: argparse.Namespace) -> list[dict[str, object]]:
+    """One row per input kind of model ``name`` (base 32) on ``device`` in ``precision``."""
+    torch.manual_seed(0)
+    model = place_model(ramnet.build_model(name).eval(), device, channels_last=args.channels_last)
+    memory_format = torch.channels_last if args.channels_last else torch.contiguous_format
+    rows = []
+    with torch.inference_mode(), autocast(device, precision):
+        for kind, fn in _steps(name, model, args.height, args.width, device, memory_format).items():
+            ms = _timed(fn, device, args.warmup, args.repeats)
+            rows.append({"device": device.type, "threads": threads, "precision": precision, "channels_last": args.channels_last,
+                         "model": name, "input": kind, "ms": round(ms, 2)})
+            print(f"{device.type:5s} threads={threads} {precision} {'NHWC' if args.channels_last else 'NCHW'} {name:7s} "
+                  f"{kind:12s} {ms:9.2f} ms", flush=True)
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--models", nargs="+", default=ramnet.list_models(), choices=ramnet.list_models(), help="models to time")
     parser.add_argument("--device", nargs="+", default=None, help="devices (default: cpu, and cuda if available)")
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2], help="torch intra-op thread counts (CPU)")
+    parser.add_argument("--precision", nargs="+", default=["fp32"], choices=PRECISIONS, help="fp32, or bf16 autocast")
+    parser.add_argument("--channels-last", action="store_true", help="weights and inputs NHWC")
     parser.add_argument("--height", type=int, default=256)
     parser.add_argument("--width", type=int, default=512)
     parser.add_argument("--warmup", type=int, default=2, help="untimed calls first")
@@ -113,15 +135,9 @@ def main() -> None:
         device = torch.device(device_name)
         for threads in args.threads if device.type == "cpu" else [torch.get_num_threads()]:
             torch.set_num_threads(threads)
-            for name in args.models:
-                torch.manual_seed(0)
-                model = ramnet.build_model(name).to(device).eval()
-                with torch.inference_mode():
-                    for kind, fn in _steps(name, model, args.height, args.width, device).items():
-                        ms = _timed(fn, device, args.warmup, args.repeats)
-                        row = {"device": device_name, "threads": threads, "model": name, "input": kind, "ms": round(ms, 2)}
-                        rows.append(row)
-                        print(f"{device_name:5s} threads={threads} {name:7s} {kind:12s} {ms:9.2f} ms", flush=True)
+            for precision in args.precision:
+                for name in args.models:
+                    rows += _time_model(name, device, threads, precision, args)
     info = {
         "torch": torch.__version__,
         "machine": platform.processor() or platform.machine(),

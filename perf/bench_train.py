@@ -1,11 +1,13 @@
-"""Seconds per training iteration of each model, split into data loading and compute, per thread count.
+"""Seconds per training iteration of each model, split into waiting for the batch and compute, per thread count.
 
-One iteration is what ``benchmark run`` does per step (benchmark/train.py): build a batch of samples
-from render.zarr + events.h5 (voxel grids, crop, flip), forward, full backpropagation through the
-sample, Adam step. The data is a real generated dataset, by default the quick profile's::
+One iteration is what ``benchmark run`` does per step (benchmark/train.py): get the batch (built from
+render.zarr + events.h5: voxel grids, crop, flip; by the loop itself, or ahead by ``--loader-workers``
+processes), forward, full backpropagation through the sample, Adam step. The data is a real
+generated dataset, by default the quick profile's::
 
     .venv/bin/python perf/bench_train.py --data benchmark-data/quick             # threads 1 and 2, every model
     .venv/bin/python perf/bench_train.py --data DATA --models e --threads 2 --iterations 10 --json out.json
+    .venv/bin/python perf/bench_train.py --profile paper --data DATA --device cuda --precision bf16 --channels-last
 
 Each thread count runs in a fresh process (torch fixes its thread pool on first use). The first
 iteration is untimed (allocator and kernel warm-up); the median of the others is reported.
@@ -19,26 +21,30 @@ import sys
 import time
 from pathlib import Path
 
+from benchmark.profiles import PRECISIONS, get_profile
 from eventsim.formats.manifest import MANIFEST_NAME
 from ramnet.registry import list_models
 
 
-def time_model(name: str, data: Path, profile_name: str, iterations: int) -> dict[str, float]:
+def time_model(name: str, data: Path, profile, iterations: int, device_name: str) -> dict[str, float]:
     import torch
 
     from benchmark import train as T
-    from benchmark.profiles import get_profile
+    from ramnet.execution import place_model, resolve_device
 
-    profile = get_profile(profile_name)
-    model = T.build(name, profile, seed=0)
+    device = resolve_device(device_name)
+    model = place_model(T.build(name, profile, seed=0), device, channels_last=profile.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
     ds = T.training_samples(profile, data, model.event_input, seed=0)
+    batches = iter(T.training_loader(ds, range(iterations + 1), profile.batch_size, 0, profile.loader_workers, device))
     load, compute = [], []
     for it in range(iterations + 1):
         t0 = time.perf_counter()
-        batch = T.training_batch(ds, it, profile.batch_size, seed=0, device=torch.device("cpu"))
+        batch = {k: v.to(device) for k, v in next(batches).items()}
         t1 = time.perf_counter()
-        T.train_step(model, optimizer, batch, profile.si_lambda)
+        T.train_step(model, optimizer, batch, profile)
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
         t2 = time.perf_counter()
         if it:
             load.append(t1 - t0)
@@ -54,23 +60,32 @@ def main() -> None:
     parser.add_argument("--models", nargs="+", default=list_models(), choices=list_models())
     parser.add_argument("--threads", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--iterations", type=int, default=5, help="timed iterations per model")
+    parser.add_argument("--device", default="auto", help="cpu, cuda, or auto (cuda if available)")
+    parser.add_argument("--precision", choices=PRECISIONS, default=None, help="default: the profile's")
+    parser.add_argument("--channels-last", action="store_true", help="NHWC weights and activations")
+    parser.add_argument("--loader-workers", type=int, default=None, help="batch-building processes (default: the profile's)")
     parser.add_argument("--json", default=None, help="also write the results to this file")
     parser.add_argument("--child", nargs=2, metavar=("MODEL", "THREADS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    given = {"precision": args.precision, "loader_workers": args.loader_workers, "channels_last": args.channels_last or None}
+    profile = get_profile(args.profile).with_overrides(**{k: v for k, v in given.items() if v is not None})
     if args.child:
         import torch
 
         torch.set_num_threads(int(args.child[1]))
-        print(json.dumps(time_model(args.child[0], args.data, args.profile, args.iterations)))
+        print(json.dumps(time_model(args.child[0], args.data, profile, args.iterations, args.device)))
         return
     if not (args.data / MANIFEST_NAME).exists():
         sys.exit(f"{args.data}: no {MANIFEST_NAME}; generate one first (benchmark run --profile {args.profile}, or eventsim render + convert)")
     rows = []
     for threads in args.threads:
         for name in args.models:
-            cmd = [sys.executable, __file__, "--data", str(args.data), "--profile", args.profile,
-                   "--iterations", str(args.iterations), "--child", name, str(threads)]
-            row = {"model": name, "threads": threads, **json.loads(subprocess.check_output(cmd).decode().splitlines()[-1])}
+            cmd = [sys.executable, __file__, "--data", str(args.data), "--profile", args.profile, "--iterations", str(args.iterations),
+                   "--device", args.device, "--precision", profile.precision, "--loader-workers", str(profile.loader_workers),
+                   *(["--channels-last"] if profile.channels_last else []), "--child", name, str(threads)]
+            row = {"model": name, "threads": threads, "device": args.device, "precision": profile.precision,
+                   "channels_last": profile.channels_last, "loader_workers": profile.loader_workers,
+                   **json.loads(subprocess.check_output(cmd).decode().splitlines()[-1])}
             rows.append(row)
             print(f"threads={threads} {name:7s} load {row['load_s']:.3f} s  compute {row['compute_s']:.3f} s  total {row['total_s']:.3f} s/it", flush=True)
     if args.json:

@@ -12,11 +12,12 @@
 Valid pixels: finite targets (NaN and inf are invalid) and, if given, ``valid`` True. A pooled cell is
 valid only if all its pixels are, as NaN propagation makes it in the released code.
 
-Deviations from the released code, both following the paper's per-label formulas (Eq. 7-8):
-the SI loss is computed per image and then averaged over the batch (released: one pool over the whole
-batch, so its ``mean(R)^2`` term mixes images); the gradient loss is averaged over the batch
-(released: summed over it, ``* target.shape[0]``, which scales it with the batch size). An image with
-no valid pixel contributes 0, not NaN. The released trainer also *logs* RAM Net's loss twice (its two
+Both losses follow the paper's per-label formulas (Eq. 7-8) and are averaged over the batch. The
+released code differs twice: its SI loss is one pool over the whole batch (its ``mean(R)^2`` term
+mixes images), and it *sums* the gradient loss over the batch (``* target.shape[0]``), which weighs
+it ``0.25 x B`` beside the SI term: ``sequence_loss(..., grad_weight=0.25 * B)`` is that weighting
+(the benchmark's default, ``benchmark.profiles.Profile.grad_batch``). An image with no valid pixel
+contributes 0, not NaN. The released trainer also *logs* RAM Net's loss twice (its two
 keys share one dict); :func:`sequence_loss` returns the value that is differentiated, once.
 """
 

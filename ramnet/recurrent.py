@@ -17,6 +17,14 @@ __all__ = ["ConvGRU", "ConvLSTM", "LSTMState"]
 LSTMState = tuple[Tensor, Tensor]
 
 
+def _zero_state(x: Tensor, channels: int) -> Tensor:
+    """Zeros (N, channels, H, W) like ``x``: its dtype, device and memory format, so a channels-last
+    net (:func:`ramnet.execution.place_model`) keeps its states channels-last too."""
+    channels_last = x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+    zeros = x.new_zeros((x.shape[0], channels, *x.shape[2:]))
+    return zeros.contiguous(memory_format=torch.channels_last) if channels_last else zeros
+
+
 class ConvGRU(nn.Module):
     """Convolutional GRU (paper Sec. III-A, Eq. 3-4).
 
@@ -39,7 +47,7 @@ class ConvGRU(nn.Module):
     def forward(self, x: Tensor, state: Optional[Tensor] = None) -> Tensor:
         """New hidden state (N, hidden, H, W) from input ``x`` (N, C, H, W); ``state=None`` is zeros."""
         if state is None:
-            state = x.new_zeros((x.shape[0], self.hidden_channels, *x.shape[2:]))
+            state = _zero_state(x, self.hidden_channels)
         stacked = torch.cat([x, state], dim=1)
         update = torch.sigmoid(self.update_gate(stacked))
         reset = torch.sigmoid(self.reset_gate(stacked))
@@ -62,7 +70,7 @@ class ConvLSTM(nn.Module):
     def forward(self, x: Tensor, state: Optional[LSTMState] = None) -> LSTMState:
         """New ``(hidden, cell)`` from input ``x`` (N, C, H, W); ``state=None`` is zeros."""
         if state is None:
-            zeros = x.new_zeros((x.shape[0], self.hidden_channels, *x.shape[2:]))
+            zeros = _zero_state(x, self.hidden_channels)
             state = (zeros, zeros)
         hidden, cell = state
         gates = self.gates(torch.cat([x, hidden], dim=1))

@@ -10,9 +10,11 @@ from click.testing import CliRunner
 
 from benchmark.cli import main
 from benchmark.data import check_dataset, expected_render_config
+from benchmark.errors import RunFolderError
 from benchmark.profiles import PROFILES
 from benchmark.report import RESULTS_FORMAT
-from benchmark.train import TRAIN_FORMAT, fingerprint
+from benchmark.run_folder import check_run_folder
+from benchmark.train import TRAIN_FORMAT, fingerprint, model_dir
 from eventsim.errors import FormatError
 from eventsim.formats.manifest import MANIFEST_FORMAT, save_manifest
 from ramnet.checkpoint import save_state
@@ -53,8 +55,9 @@ def _results(profile, seed: int) -> dict:
 
 
 def _write_run(run, what: str, profile, seed: int) -> str:
-    """A run folder holding one file (``what``) of a run with ``profile`` and ``seed``; returns the file's path."""
-    folder = run / "models" / "i"
+    """A run folder holding one file (``what``) of a run with ``profile`` and ``seed`` (a model's in the folder
+    of seed 0, the smoke profile's); returns the file's path."""
+    folder = model_dir(run, "i", 0)
     folder.mkdir(parents=True)
     if what == "last.pt":
         save_state(folder / "last.pt", _train_state(profile, seed))
@@ -74,13 +77,32 @@ def test_run_folder_of_another_profile_is_refused_before_the_data(tmp_path, what
                     f"choose another --out, or delete {tmp_path / 'run'} to start over")
 
 
-@pytest.mark.parametrize("what", ["results.json", "last.pt", "done.json"])
-def test_run_folder_of_another_seed_is_refused(tmp_path, what):
-    path = _write_run(tmp_path / "run", what, SMOKE, 3)
-    assert _run(tmp_path).startswith(f"Error: {path}: from a run with seed 3 (this run: --seed 0); choose another --out")
-    _write_run(tmp_path / "other", what, SMOKE, 0)
-    line = _fails("run", "--profile", "smoke", "--data", tmp_path / "d", "--out", tmp_path / "other", "--seed", "3")
-    assert "from a run with seed 0 (this run: --seed 3)" in line
+@pytest.mark.parametrize("what", ["last.pt", "done.json"])
+def test_file_of_another_seed_in_a_seeds_folder_is_refused(tmp_path, what):
+    path = _write_run(tmp_path / "run", what, SMOKE, 3)  # seed 3's file moved into seed 0's folder
+    assert _run(tmp_path).startswith(f"Error: {path}: from a run with seed 3 (this folder: seed 0); choose another --out")
+
+
+def test_a_run_with_more_seeds_continues_the_folder(tmp_path):
+    """Seeds are not settings of the run: results.json of seeds (0,) and seed 1's folder serve a run of (0, 1)."""
+    two = SMOKE.with_overrides(seeds=(0, 1))
+    _write_run(tmp_path / "run", "results.json", SMOKE, 0)
+    folder = model_dir(tmp_path / "run", "i", 1)
+    folder.mkdir(parents=True)
+    save_state(folder / "last.pt", _train_state(two, 1))
+    check_run_folder(tmp_path / "run", two)
+    save_state(folder / "last.pt", _train_state(QUICK, 1))  # seed 1's folder is read when seed 1 is trained
+    check_run_folder(tmp_path / "run", SMOKE)
+    with pytest.raises(RunFolderError, match="seed_1/last.pt: from a run with profile quick"):
+        check_run_folder(tmp_path / "run", two)
+
+
+def test_run_folder_of_the_one_seed_layout_is_refused(tmp_path):
+    folder = tmp_path / "run" / "models" / "i"
+    folder.mkdir(parents=True)
+    save_state(folder / "last.pt", _train_state(SMOKE, 0))
+    assert _run(tmp_path) == (f"Error: {folder / 'last.pt'}: from an older `benchmark run` (one seed per model; now "
+                              f"models/i/seed_<seed>/); choose another --out, or delete {tmp_path / 'run'} to start over")
 
 
 def test_debug_shows_the_traceback(tmp_path):
@@ -96,17 +118,17 @@ def test_debug_shows_the_traceback(tmp_path):
     ("best.pt", b"not torch", "not a readable checkpoint"),
 ])
 def test_damaged_file_in_the_run_folder_is_one_line(tmp_path, name, content, words):
-    folder = tmp_path / "run" / "models" / "i"
+    folder = model_dir(tmp_path / "run", "i", 0)
     folder.mkdir(parents=True)
     if name == "best.pt":  # read only for a finished model: evaluation loads it
         (folder / "done.json").write_text(json.dumps(_done(SMOKE, 0)))
     (folder / name).write_bytes(content)
     line = _run(tmp_path)
-    assert line.startswith(f"Error: {folder / name}: {words}") and line.endswith(f"delete {folder} to train i again, or choose another --out")
+    assert line.startswith(f"Error: {folder / name}: {words}") and line.endswith(f"delete {folder} to train i (seed_0) again, or choose another --out")
 
 
 def test_checkpoint_of_another_kind_is_refused(tmp_path):
-    folder = tmp_path / "run" / "models" / "i"
+    folder = model_dir(tmp_path / "run", "i", 0)
     folder.mkdir(parents=True)
     save_state(folder / "last.pt", {"format": "ramnet-checkpoint/1"})  # a best.pt copied over last.pt
     assert "last.pt: not a training state of `benchmark run` (format 'ramnet-checkpoint/1'" in _run(tmp_path)

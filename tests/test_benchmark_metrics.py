@@ -36,6 +36,19 @@ def test_standard_set_hand_computed():
     assert m["delta2"] == pytest.approx(0.5)  # 2 > 1.5625
     assert m["delta3"] == pytest.approx(0.5)  # 2 > 1.953125
     assert m["mae"] == pytest.approx(0.5)
+    # median scaling: median gt 2.5, median pred 3 -> pred x 5/6 = 5/3, 10/3 -> |.| / t = 2/3, 1/6
+    assert m["abs_rel_med"] == pytest.approx((2 / 3 + 1 / 6) / 2)
+
+
+def test_median_scaled_abs_rel_is_blind_to_scale_alone():
+    gt = np.array([[2.0, 5.0, 11.0, MAX]])
+    layout = np.array([[2.5, 4.0, 12.0, 1.0]])
+    mask = valid_mask(gt, MAX)
+    base = depth_metrics(layout, gt, mask)
+    scaled = depth_metrics(7.0 * layout, gt, mask)
+    assert scaled["abs_rel_med"] == pytest.approx(base["abs_rel_med"]) and scaled["si_log"] == pytest.approx(base["si_log"])
+    assert scaled["abs_rel"] > 5 * base["abs_rel"]
+    assert depth_metrics(3.0 * gt, gt, mask)["abs_rel_med"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_sq_rel_is_standard_not_released():

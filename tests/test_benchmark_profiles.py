@@ -47,3 +47,49 @@ def test_unknown_profile():
 def test_folder_without_manifest_is_rejected(tmp_path):
     with pytest.raises(DatasetError, match="no dataset.json"):
         check_dataset(tmp_path)
+
+
+def test_seeds_schedule_and_selection_settings():
+    paper, quick, smoke = (get_profile(n) for n in ("paper", "quick", "smoke"))
+    assert (paper.seeds, quick.seeds, smoke.seeds) == ((0,), (0, 1), (0,))
+    # the released config: LR x 0.5 after 100 of 201 epochs; the quick profile half-way as well
+    assert paper.lr_halve_every == round(paper.iterations * 100 / 201) and quick.lr_halve_every == quick.iterations // 2
+    assert paper.loader_workers == 4 and quick.loader_workers == smoke.loader_workers == 0
+    assert (paper.precision, paper.channels_last) == ("fp32", False)
+
+
+def test_overrides_change_only_what_is_given_and_are_validated():
+    paper = get_profile("paper")
+    dry = paper.with_overrides(iterations=2, precision="bf16", channels_last=True, loader_workers=1, seeds=[0, 1])
+    assert (dry.iterations, dry.precision, dry.channels_last, dry.loader_workers, dry.seeds) == (2, "bf16", True, 1, (0, 1))
+    assert dataclasses.replace(dry, iterations=paper.iterations, precision="fp32", channels_last=False, loader_workers=4,
+                               seeds=(0,)) == paper
+    assert paper.with_overrides(lr_halve_every=None).lr_halve_every is None
+    with pytest.raises(ValueError, match="not profile settings: epochs; choose from name, data, "):
+        paper.with_overrides(epochs=3)
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(seeds=()), "Profile.seeds must be one or more distinct seeds"),
+    (dict(seeds=(1, 1)), "Profile.seeds must be one or more distinct seeds"),
+    (dict(seeds=(-1,)), "Profile.seeds"),
+    (dict(lr_halve_every=0), "Profile.lr_halve_every must be >= 1 iteration, or None"),
+    (dict(grad_batch="max"), r"Profile.grad_batch must be one of \('sum', 'mean'\)"),
+    (dict(precision="fp16"), r"Profile.precision must be one of \('fp32', 'bf16'\)"),
+    (dict(loader_workers=-1), "Profile.loader_workers must be >= 0"),
+    (dict(val_step=0), "Profile.val_step must be >= 1"),
+])
+def test_bad_new_settings_are_rejected(change, match):
+    with pytest.raises(ValueError, match=match):
+        get_profile("quick").with_overrides(**change)
+
+
+def test_fingerprint_ignores_what_a_continued_run_may_change():
+    from benchmark.train import fingerprint
+
+    quick = get_profile("quick")
+    same = quick.with_overrides(iterations=600, seeds=(0, 1, 2), loader_workers=2, notes="longer")
+    assert fingerprint(same.to_dict()) == fingerprint(quick.to_dict())
+    for change in (dict(precision="bf16"), dict(channels_last=True), dict(grad_batch="mean"), dict(lr_halve_every=None),
+                   dict(val_samples=4), dict(val_step=1)):
+        assert fingerprint(quick.with_overrides(**change).to_dict()) != fingerprint(quick.to_dict()), change

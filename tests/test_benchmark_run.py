@@ -16,6 +16,7 @@ import pytest
 import torch
 from click.testing import CliRunner
 
+from benchmark.claims import CLAIMS
 from benchmark.cli import main
 from benchmark.profiles import MODEL_NAMES, PROFILES
 from benchmark.train import model_dir, train_model
@@ -44,13 +45,14 @@ def test_every_stage_ran_and_left_its_files(smoke_run):
     results = json.loads((run / "results.json").read_text())
     assert results["data"]["stages"]["render_s"] > 0 and results["data"]["stages"]["convert_s"] > 0
     assert results["data"]["manifest_sha256"] and results["versions"]["torch"] and results["machine"]["cpus"]
+    assert results["format"] == "benchmark-results/2" and results["config"]["seeds"] == [0]
     for name in MODEL_NAMES:
-        t = results["training"][name]
+        t = results["training"][name]["0"]
         assert t["iterations"] == SMOKE.iterations and t["best_iteration"] > 0, name
-        history = (model_dir(run, name) / "history.jsonl").read_text().splitlines()
+        history = (model_dir(run, name, 0) / "history.jsonl").read_text().splitlines()
         assert len(history) == SMOKE.iterations
         for ckpt in ("last.pt", "best.pt", "final.pt"):
-            torch.load(model_dir(run, name) / ckpt, weights_only=True)
+            torch.load(model_dir(run, name, 0) / ckpt, weights_only=True)
     if importlib.util.find_spec("tensorboard") is not None:
         assert any((run / "tensorboard" / "ramnet").iterdir())
     ev = results["evaluation"]
@@ -58,14 +60,23 @@ def test_every_stage_ran_and_left_its_files(smoke_run):
         per = ev["per_index"][rate]
         assert set(per) == set(MODEL_NAMES), rate
         assert ev["constant"][rate]["frames"] > 0
-        k = int(round(25 / float(rate)))
-        assert set(per["ramnet"]) >= {"0", "1", str(k)}  # after the frame, after a grid, the grid at the frame time
+        assert set(per["ramnet"]) >= {"0", "1"}  # after the frame, after a grid
         assert set(per["i"]) == {"0"} and set(per["ei-ff"]) == {"0"}
         assert "1" in per["e"] and "1" in per["ei"]
     for name in MODEL_NAMES:
         assert ev["timing_ms"][name], name
     assert ev["timing_ms"]["ramnet"].keys() == {"voxel", "image"}
-    assert len(results["claims"]) >= 4
+    # the grid at a frame time (index K) is scored only after a previous frame: at 5 Hz from the
+    # second frame on; the 1.2 s recordings hold one frame at 1 Hz (grid 25), so no index 25
+    assert "5" in ev["per_index"]["5.0"]["ramnet"] and "25" not in ev["per_index"]["1.0"]["ramnet"]
+    units = ev["units"]
+    for rate, models in ev["per_seed"]["0"]["per_unit"].items():  # per-unit records add up to the tables
+        for model, curve in models.items():
+            for index, cell in curve.items():
+                assert len(cell["frames"]) == len(units) and sum(cell["frames"]) == ev["per_index"][rate][model][index]["frames"]
+    assert [c["id"] for c in results["claims"]] == [c.id for c in CLAIMS]
+    assert {c["verdict"] for c in results["claims"]} <= {"supported", "contradicted", "inconclusive", "untested"}
+    assert results["intervals"]["unit"] == "block" and results["intervals"]["seeds"] == [0]
 
 
 def test_report_tables_are_filled(smoke_run):
@@ -73,7 +84,7 @@ def test_report_tables_are_filled(smoke_run):
     for name in ("fig4b.png", "fig4c.png", "qualitative.png"):
         assert (run / name).stat().st_size > 1000, name
     rows = list(csv.DictReader(open(run / "per_frame.csv")))
-    assert {r["model"] for r in rows} == set(MODEL_NAMES) | {"constant"}
+    assert {r["model"] for r in rows} == set(MODEL_NAMES) | {"constant"} and {r["seed"] for r in rows} == {"0"}
     assert all(r["abs_rel"] for r in rows)
     md = (run / "results.md").read_text()
     tables = re.split(r"\n## ", md)
@@ -90,14 +101,57 @@ def test_report_tables_are_filled(smoke_run):
             assert any(c not in ("–", "") for c in cells), f"row without a value: {line}"
     assert n_tables >= 6
     assert "0.198" in md  # the paper's RAM Net value beside ours
+    claims_table = next(t for t in tables if t.startswith("Claims"))
+    assert all(f"| {c.id} (" in claims_table for c in CLAIMS) and "Intervals: " in claims_table
+
+
+def test_every_model_is_trained_and_evaluated_for_every_seed(smoke_run, tmp_path, monkeypatch):
+    data, run = smoke_run
+    monkeypatch.setitem(PROFILES, "smoke", dataclasses.replace(SMOKE, seeds=(0, 1)))
+    out = tmp_path / "r"
+    shutil.copytree(model_dir(run, "i", 0), model_dir(out, "i", 0))  # seed 0 trained already: reused
+    before = (model_dir(out, "i", 0) / "final.pt").stat().st_mtime_ns
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(out), "--models", "i,ei-ff"],
+                                catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    assert (model_dir(out, "i", 0) / "final.pt").stat().st_mtime_ns == before
+    assert (model_dir(out, "ei-ff", 1) / "best.pt").exists()
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["seeds"] == [0, 1] and set(results["training"]["i"]) == {"0", "1"}
+    assert results["intervals"]["seeds"] == [0, 1] and set(results["evaluation"]["per_seed"]) == {"0", "1"}
+    per_seed = [results["evaluation"]["per_seed"][s]["per_index"]["5.0"]["i"]["0"]["abs_rel"] for s in ("0", "1")]
+    assert per_seed[0] != per_seed[1]
+    assert results["evaluation"]["per_index"]["5.0"]["i"]["0"]["abs_rel"] == pytest.approx(sum(per_seed) / 2)
+    b2 = next(c for c in results["claims"] if c["id"] == "B2")  # I at 1 Hz against 5 Hz: needs I only
+    assert len(b2["metrics"]["abs_rel"]["per_seed"]) == 2
+    assert {r["seed"] for r in csv.DictReader(open(out / "per_frame.csv"))} == {"mean", "0", "1"}
+
+
+def test_overrides_reach_training_and_the_record(smoke_run, tmp_path):
+    data, _ = smoke_run
+    out = tmp_path / "r"
+    result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(out), "--models", "i",
+                                       "--iterations", "2", "--channels-last", "--device", "cpu"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    results = json.loads((out / "results.json").read_text())
+    assert results["training"]["i"]["0"]["iterations"] == 2 and results["config"]["profile"]["iterations"] == 2
+    assert results["config"]["profile"]["channels_last"] is True and results["config"]["device"] == "cpu"
+    assert len((model_dir(out, "i", 0) / "history.jsonl").read_text().splitlines()) == 2
+
+
+def test_seed_option_offsets_the_profiles_seeds():
+    from benchmark.cli import training_seeds
+
+    assert training_seeds(dataclasses.replace(SMOKE, seeds=(0, 1)), 10) == (10, 11)
+    assert training_seeds(SMOKE, 0) == SMOKE.seeds
 
 
 def test_rerun_reuses_everything(smoke_run):
     data, run = smoke_run
-    before = {n: (model_dir(run, n) / "final.pt").stat().st_mtime_ns for n in MODEL_NAMES}
+    before = {n: (model_dir(run, n, 0) / "final.pt").stat().st_mtime_ns for n in MODEL_NAMES}
     result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(run), "--models", "ramnet,i"])
     assert result.exit_code == 0, result.output
-    assert (model_dir(run, "ramnet") / "final.pt").stat().st_mtime_ns == before["ramnet"]
+    assert (model_dir(run, "ramnet", 0) / "final.pt").stat().st_mtime_ns == before["ramnet"]
     assert json.loads((run / "results.json").read_text())["config"]["models"] == ["ramnet", "i"]
 
 
@@ -108,19 +162,19 @@ def test_resume_gives_the_same_final_checkpoint(smoke_run, tmp_path, name):
     train_model(name, profile, data, tmp_path / "a", seed=3, progress=False)
     interrupted = train_model(name, profile, data, tmp_path / "b", seed=3, progress=False, stop_after=3)
     assert interrupted["interrupted"]
-    assert torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)["iteration"] == 2
+    assert torch.load(model_dir(tmp_path / "b", name, 3) / "last.pt", weights_only=True)["iteration"] == 2
     train_model(name, profile, data, tmp_path / "b", seed=3, progress=False)  # resumes from iteration 2
-    history = [(model_dir(tmp_path / run, name) / "history.jsonl").read_text().splitlines() for run in ("a", "b")]
+    history = [(model_dir(tmp_path / run, name, 3) / "history.jsonl").read_text().splitlines() for run in ("a", "b")]
     assert history[0] == history[1] and [json.loads(line)["iteration"] for line in history[1]] == [1, 2, 3, 4, 5]
-    a = torch.load(model_dir(tmp_path / "a", name) / "last.pt", weights_only=True)
-    b = torch.load(model_dir(tmp_path / "b", name) / "last.pt", weights_only=True)
+    a = torch.load(model_dir(tmp_path / "a", name, 3) / "last.pt", weights_only=True)
+    b = torch.load(model_dir(tmp_path / "b", name, 3) / "last.pt", weights_only=True)
     assert a["iteration"] == b["iteration"] == 5
     for key in a["model"]:
         assert torch.equal(a["model"][key], b["model"][key]), key
     assert a["best_iteration"] == b["best_iteration"] and a["best_val"] == b["best_val"]
     for f in ("final.pt", "best.pt"):
-        sa = torch.load(model_dir(tmp_path / "a", name) / f, weights_only=True)["state_dict"]
-        sb = torch.load(model_dir(tmp_path / "b", name) / f, weights_only=True)["state_dict"]
+        sa = torch.load(model_dir(tmp_path / "a", name, 3) / f, weights_only=True)["state_dict"]
+        sb = torch.load(model_dir(tmp_path / "b", name, 3) / f, weights_only=True)["state_dict"]
         assert all(torch.equal(sa[k], sb[k]) for k in sa), f
 
 
@@ -139,8 +193,8 @@ def test_other_seed_gives_other_weights(smoke_run, tmp_path):
     profile = dataclasses.replace(SMOKE, iterations=1)
     train_model("i", profile, data, tmp_path / "s0", seed=0, progress=False)
     train_model("i", profile, data, tmp_path / "s1", seed=1, progress=False)
-    a = torch.load(model_dir(tmp_path / "s0", "i") / "last.pt", weights_only=True)["model"]
-    b = torch.load(model_dir(tmp_path / "s1", "i") / "last.pt", weights_only=True)["model"]
+    a = torch.load(model_dir(tmp_path / "s0", "i", 0) / "last.pt", weights_only=True)["model"]
+    b = torch.load(model_dir(tmp_path / "s1", "i", 1) / "last.pt", weights_only=True)["model"]
     assert not all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -204,7 +258,7 @@ def test_ray_address_trains_one_task_per_model_with_one_gpu(smoke_run, tmp_path,
     assert result.exit_code == 0, result.output
     assert fake.options == [{"num_gpus": 1}] and fake.init_kwargs == {"address": "HOST:6379"}
     assert [c[0] for c in fake.calls] == ["i", "ei-ff"]
-    assert (model_dir(tmp_path / "r", "ei-ff") / "best.pt").exists() and not fake.initialised
+    assert (model_dir(tmp_path / "r", "ei-ff", 0) / "best.pt").exists() and not fake.initialised
 
 
 def test_ray_address_without_ray_says_how_to_install(tmp_path, monkeypatch):
@@ -244,7 +298,7 @@ def test_full_disk_while_training_is_one_line_and_leaves_no_partial_checkpoint(s
     disk.mkdir()
     with tmpfs(disk, "size=1m"):  # i's best.pt (0.7 MB) fits, its last.pt (2 MB) does not
         result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(disk / "run"), "--models", "i"])
-        out = model_dir(disk / "run", "i")
+        out = model_dir(disk / "run", "i", 0)
         files = sorted(p.name for p in out.iterdir())
         clean = _no_temporary_files(disk)
     assert result.exit_code == 1 and isinstance(result.exception, SystemExit) and "Traceback" not in result.output
@@ -258,8 +312,8 @@ def test_full_disk_while_writing_the_report_leaves_whole_files(smoke_run, tmp_pa
     disk = tmp_path / "disk"
     disk.mkdir()
     with tmpfs(disk, "size=6m"):
-        shutil.copytree(model_dir(run, "i"), model_dir(disk / "run", "i"))
-        (disk / "filler").write_bytes(b"\0" * (_free_bytes(disk) - 20_000))  # room for the text files, not the figures
+        shutil.copytree(model_dir(run, "i", 0), model_dir(disk / "run", "i", 0))
+        (disk / "filler").write_bytes(b"\0" * (_free_bytes(disk) - 45_000))  # room for the text files, not the figures
         result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(disk / "run"), "--models", "i"])
         written = {p.name: p.read_bytes() for p in (disk / "run").iterdir() if p.is_file()}
         clean = _no_temporary_files(disk)

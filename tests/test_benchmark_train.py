@@ -45,3 +45,133 @@ def test_resume_cuts_the_history_back_to_the_checkpoint(tmp_path):
     assert path.read_text() == "".join(lines[:2])
     _trim_history(path, 0)
     assert path.read_text() == "" and not list(tmp_path.glob(".*"))
+
+
+# --- the loss weighting, the learning-rate schedule, the batch loader, the paper profile at tiny size
+
+class _Fixed(torch.nn.Module):
+    """A "model" that predicts given maps: the loss of known residuals, through the training loss."""
+
+    num_supervised_steps = 1
+    build_options = {"name": "i"}
+
+    def __init__(self, predictions: torch.Tensor) -> None:
+        super().__init__()
+        self.predictions = predictions
+
+    def forward(self, events, images, state):
+        return self.predictions, None
+
+
+def _ramp_batch(slopes: list[float]) -> tuple[_Fixed, dict[str, torch.Tensor]]:
+    """One package of 8x8 frames per image whose residual is ``slope * column`` (0 ... 7): per image
+    SI (lambda 1) = slope^2 var(0..7) = 5.25 slope^2; per scale s (1, 2, 4, 8) the normalised Sobel
+    d/dx of the pooled ramp is s * slope inside and half that in the two replicate-padded border
+    columns of the 8 / s wide map: mean |d/dx| = slope * (7/8, 2 * 3/4, 4 * 1/2, 0), d/dy = 0, so the
+    multi-scale term (mean over scales) = slope * 4.375 / 4 = 1.09375 slope."""
+    b = len(slopes)
+    target = torch.full((b, 1, 1, 8, 8), 0.5)
+    ramp = torch.arange(8.0).expand(8, 8)
+    predictions = (target + torch.stack([s * ramp for s in slopes]).view(b, 1, 1, 8, 8)).unsqueeze(2)  # (N, L, S, 1, H, W)
+    batch = {"events": torch.zeros(b, 1, 5, 5, 8, 8), "image": torch.zeros(b, 1, 1, 8, 8), "prev_image": torch.zeros(b, 1, 8, 8),
+             "depth": target, "valid": torch.ones(b, 1, 1, 8, 8, dtype=torch.bool)}
+    return _Fixed(predictions), batch
+
+
+@pytest.mark.parametrize("grad_batch, expected", [
+    # mean_b SI_b = 5.25 (0.01 + 0.04 + 0.16) / 3 = 0.3675; gradient terms 1.09375 x (0.1, 0.2, 0.4)
+    ("sum", 0.3675 + 0.25 * 1.09375 * (0.1 + 0.2 + 0.4)),  # released: 0.25 x the sum over the batch = 0.55890625
+    ("mean", 0.3675 + 0.25 * 1.09375 * (0.1 + 0.2 + 0.4) / 3),  # the paper's per-label mean = 0.43130208
+])
+def test_gradient_term_weighted_over_the_batch_as_chosen(grad_batch, expected):
+    from benchmark.profiles import get_profile
+    from benchmark.train import _profile_loss
+
+    profile = get_profile("smoke").with_overrides(batch_size=3, si_lambda=1.0, grad_batch=grad_batch)
+    model, batch = _ramp_batch([0.1, 0.2, 0.4])
+    assert float(_profile_loss(model, batch, profile)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_released_weighting_is_every_profiles_default():
+    from benchmark.profiles import PROFILES
+
+    assert {p.grad_batch for p in PROFILES.values()} == {"sum"}
+    assert PROFILES["paper"].grad_weight_per_image == 0.25 * 8  # the released code at batch 8
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    """32x16 synthetic recordings of 2.2 s (10 packages: one paper-length sample): town 1 sequences 0-1
+    (train), town 5 sequences 0 and 2 (val) and 1 (test)."""
+    from test_tools_common import write_sequence
+
+    root = tmp_path_factory.mktemp("tiny") / "DATA"
+    for town, index in ((1, 0), (1, 1), (5, 0), (5, 1), (5, 2)):
+        write_sequence(root, town, index, seconds=2.2)
+    return root
+
+
+def _small(**changes):
+    """The smoke profile on :func:`tiny_data`'s 32x16 frames."""
+    from benchmark.profiles import get_profile
+
+    return get_profile("smoke").with_overrides(crop=(16, 16), **changes)
+
+
+def test_batch_of_an_iteration_is_the_same_whatever_the_worker_count(tiny_data):
+    from benchmark.train import training_batch, training_loader, training_samples
+
+    ds = training_samples(_small(), tiny_data, "packages", seed=4)
+    iterations = range(len(ds) - 3, len(ds) + 3)  # across the end of the first epoch
+    loaded = {w: list(training_loader(ds, iterations, 2, 4, w, torch.device("cpu"))) for w in (0, 2)}
+    for i, it in enumerate(iterations):
+        alone = training_batch(ds, it, 2, 4, torch.device("cpu"))
+        for w in (0, 2):
+            assert all(torch.equal(loaded[w][i][k], alone[k]) for k in alone), (it, w)
+    assert not torch.equal(loaded[0][0]["events"], loaded[0][1]["events"])  # batches do differ
+
+
+def test_learning_rate_halves_and_a_resume_with_workers_gives_the_same_checkpoint(tiny_data, tmp_path):
+    from benchmark.train import model_dir, train_model
+
+    profile = _small(iterations=5, lr_halve_every=2, checkpoint_every=2, val_every=2)
+    train_model("e", profile, tiny_data, tmp_path / "a", seed=3, progress=False)
+    assert train_model("e", profile, tiny_data, tmp_path / "b", seed=3, progress=False, stop_after=3)["interrupted"]
+    train_model("e", profile.with_overrides(loader_workers=2), tiny_data, tmp_path / "b", seed=3, progress=False)
+    a, b = (model_dir(tmp_path / run, "e", 3) for run in ("a", "b"))
+    history = [[json.loads(line) for line in (d / "history.jsonl").read_text().splitlines()] for d in (a, b)]
+    assert history[0] == history[1]
+    assert [r["lr"] for r in history[0]] == [1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4]
+    last = [torch.load(d / "last.pt", weights_only=True) for d in (a, b)]
+    assert last[0]["schedule"] == last[1]["schedule"] and last[0]["schedule"]["_last_lr"] == [2.5e-4]  # iteration 6's
+    for key in last[0]["model"]:
+        assert torch.equal(last[0]["model"][key], last[1]["model"][key]), key
+    for sa, sb in zip(last[0]["optimizer"]["state"].values(), last[1]["optimizer"]["state"].values()):
+        assert all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_without_halving_the_rate_stays(tiny_data, tmp_path):
+    from benchmark.train import model_dir, train_model
+
+    train_model("ei-ff", _small(iterations=3, lr_halve_every=None), tiny_data, tmp_path, seed=0, progress=False)
+    history = (model_dir(tmp_path, "ei-ff", 0) / "history.jsonl").read_text().splitlines()
+    assert [json.loads(line)["lr"] for line in history] == [1e-3] * 3
+
+
+@pytest.mark.filterwarnings("ignore:This DataLoader will create 4 worker processes")  # more than this machine's 2 cores
+def test_paper_profile_trains_end_to_end_at_tiny_size(tiny_data, tmp_path):
+    """The paper's settings (base 32, batch 8, samples of 10 packages, its loss weighting, 4 loader
+    workers) for one iteration on 16x16 crops: a dry run of ``--iterations``, 10-20 s on this CPU."""
+    from benchmark.profiles import get_profile
+    from benchmark.train import model_dir, train_model
+    from ramnet.checkpoint import load_checkpoint
+
+    paper = get_profile("paper")
+    done = train_model("ramnet", paper.with_overrides(iterations=1, crop=(16, 16)), tiny_data, tmp_path, seed=0, device="auto",
+                       progress=False)
+    assert (done["iterations"], done["device"], done["loader_workers"], done["parameters"]) == (1, "cpu", 4, 14_884_353)
+    assert done["train_samples"] == 2 and done["val_samples"] == 2  # one 10-package sample per recording
+    model, _, extra = load_checkpoint(model_dir(tmp_path, "ramnet", 0) / "best.pt")
+    assert extra["iteration"] == 1 and model.build_options["base_channels"] == 32
+    history = [json.loads(line) for line in (model_dir(tmp_path, "ramnet", 0) / "history.jsonl").read_text().splitlines()]
+    assert len(history) == 1 and history[0]["lr"] == paper.lr and history[0]["val_loss"] == done["best_val_loss"]

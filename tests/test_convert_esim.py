@@ -219,3 +219,52 @@ def test_bad_frames_give_one_clear_message():
         esim.check_frames(np.zeros((3, 2, 2), np.uint8), np.array([0, 5, 5]), None, "x.zarr")
     with pytest.raises(FormatError, match="not strictly increasing"):
         esim.check_frames(np.zeros((3, 2, 2), np.uint8), t, 0, "x.zarr")
+
+
+def _srgb_decode(g):
+    """IEC 61966-2-1's decoding of one 8-bit value, written out with math (the independent reference)."""
+    import math
+
+    v = g / 255
+    return v / 12.92 if v <= 0.04045 else math.pow((v + 0.055) / 1.055, 2.4)
+
+
+def test_linear_log_table_matches_a_per_value_computation():
+    import math
+
+    lin = esim.log_lut(EPS, "linear")
+    np.testing.assert_allclose(lin, [math.log(_srgb_decode(g) + EPS) for g in range(256)], rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(esim.log_lut(EPS), esim.log_lut(EPS, "display"))
+    np.testing.assert_array_equal(esim.log_lut(EPS), np.log(np.arange(256) / 255.0 + EPS))  # the default as before
+    # published points of the sRGB curve: mid gray 128 -> 0.2159, 188 -> 0.5029; the two pieces meet at 0.04045
+    assert esim.srgb_to_linear(np.array([128 / 255, 188 / 255, 1.0])) == pytest.approx([0.21586, 0.50289, 1.0], abs=1e-5)
+    assert esim.srgb_to_linear(np.array(0.04045)) == pytest.approx(((0.04045 + 0.055) / 1.055) ** 2.4, rel=1e-6)
+    assert np.all(np.diff(lin) > 0)
+    with pytest.raises(ValueError, match="intensity_encoding"):
+        esim.log_lut(EPS, "gamma")
+
+
+def test_a_ramp_of_linear_light_fires_at_the_crossings_computed_by_hand():
+    import math
+
+    # linear light 0.1, 0.3, 0.5, 0.7, 0.9 every 2 ms, sRGB-encoded to 8 bits by the standard's formula
+    light = [0.1 + 0.2 * k for k in range(5)]
+    gray = [round(255 * (1.055 * v ** (1 / 2.4) - 0.055)) for v in light]
+    assert gray == [89, 149, 188, 218, 243]
+    frames = np.array(gray, np.uint8).reshape(-1, 1, 1)
+    t = np.arange(5, dtype=np.int64) * 2000
+    c = 0.2
+    levels = [math.log(_srgb_decode(g) + EPS) for g in gray]
+    expect = []
+    for k in range(4):
+        while (level := levels[0] + (len(expect) + 1) * c) <= levels[k + 1]:  # interval k's crossings (docs/FORMAT.md)
+            expect.append(int(t[k]) + math.floor((level - levels[k]) * (2000 / (levels[k + 1] - levels[k]))))
+    # log(0.9 / 0.1) = 2.197: ten thresholds of 0.2 (quantisation to 8 bits does not change the count)
+    assert len(expect) == 10 == math.floor((math.log(0.9 + EPS) - math.log(0.1 + EPS)) / c)
+    # by hand: L(89) = log(0.0999 + eps) = -2.2936, L(149) = log(0.3006 + eps) = -1.1988, 2 ms / 1.0948 per 0.2
+    assert expect[:3] == [365, 730, 1096]
+    cfg = ConvertConfig(threshold_range=(c, c), refractory_us=0, intensity_encoding="linear")
+    ev = simulate_frames(frames, t, config=cfg, seed=0)
+    assert ev["t"].tolist() == expect and ev["p"].tolist() == [1] * 10
+    display = simulate_frames(frames, t, config=ConvertConfig(threshold_range=(c, c), refractory_us=0), seed=0)
+    assert len(display["t"]) == math.floor((math.log(243 / 255 + EPS) - math.log(89 / 255 + EPS)) / c) == 5  # half as many: gamma about 2.2

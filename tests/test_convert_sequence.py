@@ -158,3 +158,28 @@ def test_cli_data_that_is_a_file(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(FormatError, match="f: a file, not a dataset folder"):
         convert_dataset(tmp_path / "f", ConvertConfig())
+
+
+def test_intensity_encoding_is_recorded_and_part_of_the_up_to_date_key(tmp_path):
+    data = tmp_path / "DATA"
+    make_render(data / sequence_key(1, 0) / "render.zarr", town=1, index=0, seed=1)
+    runner = CliRunner()
+    assert runner.invoke(convert, [str(data)], catch_exceptions=False).exit_code == 0
+    path = data / sequence_key(1, 0) / "events.h5"
+    with EventsReader(path) as r:
+        assert r.attrs["intensity_encoding"] == "display"
+        # the default leaves config_json as it was before the setting existed: earlier files stay up to date
+        assert "intensity_encoding" not in json.loads(r.attrs["config_json"])
+        n_display = len(r)
+    res = runner.invoke(convert, [str(data), "--intensity", "linear", "--dry-run"], catch_exceptions=False)
+    assert res.output.split() == [str(path)]
+    assert runner.invoke(convert, [str(data), "--intensity", "linear"], catch_exceptions=False).exit_code == 0
+    with EventsReader(path) as r:
+        assert r.attrs["intensity_encoding"] == "linear"
+        assert json.loads(r.attrs["config_json"])["intensity_encoding"] == "linear"
+        assert len(r) != n_display
+    assert runner.invoke(convert, [str(data), "--intensity", "linear", "--dry-run"], catch_exceptions=False).output.strip() == ""
+    with pytest.raises(ConfigError, match="--intensity must be one of display, linear, got 'gamma'"):
+        ConvertConfig(intensity_encoding="gamma")
+    res = runner.invoke(convert, [str(data), "--intensity", "gamma"])
+    assert res.exit_code == 2 and "gamma" in res.output

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import click
 
-from eventsim.convert.config import ConvertConfig
+from eventsim.convert.config import INTENSITY_ENCODINGS, ConvertConfig
 from eventsim.convert.dataset import convert_dataset
 from eventsim.formats.events_h5 import EVENTS_NAME
 
@@ -17,6 +17,9 @@ __all__ = ["convert"]
 @click.option("--separate-polarities", is_flag=True, help="Draw C+ and C- independently from the range.")
 @click.option("--refractory-us", type=click.IntRange(min=0), default=100, show_default=True, help="Refractory period in microseconds, up to 1000000.")
 @click.option("--log-eps", type=float, default=1e-3, show_default=True, help="L = log(I/255 + eps); eps in (0, 1].")
+@click.option("--intensity", "intensity_encoding", type=click.Choice(INTENSITY_ENCODINGS), default=INTENSITY_ENCODINGS[0], show_default=True,
+              help="What the log is taken of: the stored display-encoded gray (as ESIM and CARLA), or that gray decoded to "
+                   "linear light with the sRGB transfer function (as a sensor sees light).")
 @click.option("--threshold-sigma", type=float, default=0.0, show_default=True, help="Fixed-pattern per-pixel threshold mismatch (std, log units, up to 5).")
 @click.option("--shot-noise-hz", type=float, default=0.0, show_default=True, help="Shot-noise events per pixel per second, up to 1000.")
 @click.option("--leak-hz", type=float, default=0.0, show_default=True, help="Leak (ON) events per pixel per second, up to 1000.")
@@ -34,6 +37,7 @@ def convert(
     separate_polarities: bool,
     refractory_us: int,
     log_eps: float,
+    intensity_encoding: str,
     threshold_sigma: float,
     shot_noise_hz: float,
     leak_hz: float,
@@ -52,6 +56,7 @@ def convert(
         separate_polarities=separate_polarities,
         refractory_us=refractory_us,
         log_eps=log_eps,
+        intensity_encoding=intensity_encoding,
         threshold_sigma=threshold_sigma,
         shot_noise_rate_hz=shot_noise_hz,
         leak_rate_hz=leak_hz,

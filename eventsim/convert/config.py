@@ -6,7 +6,8 @@ from typing import Any
 
 from eventsim.errors import ConfigError, check_number
 
-__all__ = ["ConvertConfig", "MIN_THRESHOLD", "MAX_THRESHOLD", "MAX_RATE_HZ", "MAX_REFRACTORY_US", "MAX_FRAMES_PER_CHUNK"]
+__all__ = ["ConvertConfig", "INTENSITY_ENCODINGS", "MIN_THRESHOLD", "MAX_THRESHOLD", "MAX_RATE_HZ", "MAX_REFRACTORY_US",
+           "MAX_FRAMES_PER_CHUNK"]
 
 # Contrast thresholds, log-intensity units: below 0.01 a pixel fires on quantisation steps alone;
 # 5 is a factor e^5 = 148 in brightness, beyond what one 8-bit frame can change.
@@ -18,6 +19,9 @@ MAX_RATE_HZ = 1000.0
 # One second: a refractory period longer than that silences a pixel for most of a sequence.
 MAX_REFRACTORY_US = 1_000_000
 MAX_FRAMES_PER_CHUNK = 10_000
+# What the log is taken of: the stored display-encoded (sRGB) gray value, or that value decoded
+# to linear light with the sRGB transfer function (docs/FORMAT.md, "The event model").
+INTENSITY_ENCODINGS = ("display", "linear")
 
 
 def _threshold_range(value: object) -> tuple[float, float]:
@@ -44,7 +48,10 @@ class ConvertConfig:
         separate_polarities: draw C+ and C- independently from the range (default: one C for both).
         refractory_us: an event closer than this to its pixel's last emitted event is dropped
             (the reference still moves), microseconds, at most MAX_REFRACTORY_US.
-        log_eps: L = log(I / 255 + log_eps).
+        log_eps: L = log(I / 255 + log_eps), I / 255 decoded to linear light first if intensity_encoding is "linear".
+        intensity_encoding: "display" (default): the log of the stored gray value, display-encoded
+            as the renderer wrote it, as ESIM and CARLA do; "linear": the gray value decoded with
+            the sRGB transfer function (IEC 61966-2-1) first, the light a sensor's photodiode sees.
         threshold_sigma: fixed-pattern mismatch: per-pixel C = max(0.01, C + N(0, sigma)), drawn once
             per sequence (log units, at most MAX_THRESHOLD; 0 = off).
         shot_noise_rate_hz: random events, each pixel a Poisson process of this rate, polarity 50/50.
@@ -61,6 +68,7 @@ class ConvertConfig:
     separate_polarities: bool = False
     refractory_us: int = 100
     log_eps: float = 1e-3
+    intensity_encoding: str = "display"
     threshold_sigma: float = 0.0
     shot_noise_rate_hz: float = 0.0
     leak_rate_hz: float = 0.0
@@ -75,6 +83,8 @@ class ConvertConfig:
         object.__setattr__(self, "refractory_us", check_number("--refractory-us", self.refractory_us, 0, MAX_REFRACTORY_US,
                                                                 unit="us", integer=True))
         check_number("--log-eps", self.log_eps, 0, 1, low_open=True)
+        if self.intensity_encoding not in INTENSITY_ENCODINGS:
+            raise ConfigError(f"--intensity must be one of {', '.join(INTENSITY_ENCODINGS)}, got {self.intensity_encoding!r}")
         check_number("--threshold-sigma", self.threshold_sigma, 0, MAX_THRESHOLD, unit="(log units)")
         for option, name in (("--shot-noise-hz", "shot_noise_rate_hz"), ("--leak-hz", "leak_rate_hz"), ("--hot-pixel-hz", "hot_pixel_rate_hz")):
             check_number(option, getattr(self, name), 0, MAX_RATE_HZ, unit="Hz per pixel")
@@ -104,7 +114,13 @@ class ConvertConfig:
         return cls(**d)
 
     def output_dict(self) -> dict[str, Any]:
-        """The settings that change the events (frames_per_chunk does not): the up-to-date key."""
+        """The settings that change the events (frames_per_chunk does not): the up-to-date key.
+
+        ``intensity_encoding`` only when not "display", the behaviour from before the setting
+        existed: files converted before it stay up to date, and the default output stays the same bytes.
+        """
         d = self.to_dict()
         del d["frames_per_chunk"]
+        if d["intensity_encoding"] == INTENSITY_ENCODINGS[0]:
+            del d["intensity_encoding"]
         return d

@@ -1,7 +1,8 @@
 """The ESIM event model as a numba kernel: exact crossings, sorted output, state kept across chunks.
 
 Model (docs/FORMAT.md, "The event model"). Per pixel, L = log(I / 255 + eps) of the uint8
-gray value; between two frames L is linear in time. The reference level of a pixel is held as
+gray value (with ``intensity_encoding="linear"``, of I / 255 decoded from sRGB to linear light);
+between two frames L is linear in time. The reference level of a pixel is held as
 ``base + (up * C+ - down * C-)``: ``base`` is the pixel's L in the first frame and ``up``/``down``
 are integer counts of crossings. Recomputing the level from integer counts (instead of adding
 C to a float again and again) makes a pixel that comes back to an earlier level meet exactly
@@ -28,23 +29,42 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from eventsim.convert.config import INTENSITY_ENCODINGS
 from eventsim.errors import FormatError
 from eventsim.formats.checks import check_strictly_increasing
 
-__all__ = ["EsimState", "log_lut", "new_state", "simulate_chunk", "flush_carry", "check_frames"]
+__all__ = ["EsimState", "srgb_to_linear", "log_lut", "new_state", "simulate_chunk", "flush_carry", "check_frames"]
 
 # "Never fired": far enough below any t that t - NEVER passes every refractory test, and far
 # enough above int64's minimum that the subtraction cannot overflow.
 _NEVER = np.int64(-(1 << 62))
 
 
-def log_lut(log_eps: float) -> np.ndarray:
-    """L = log(g / 255 + eps) for each gray level g = 0..255: (256,) float64.
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """Display-encoded values ``v`` in [0, 1] decoded to linear light in [0, 1]: the sRGB transfer function (IEC 61966-2-1).
+
+    Applied to the stored gray (BT.601 luma of the display-encoded RGB) it gives the linear light
+    of a gray surface exactly and the linear luminance of a coloured one approximately (luma is
+    not luminance for saturated colours): render.zarr keeps RGB at the label rate only, so the
+    500 Hz gray is all the converter has.
+    """
+    v = np.asarray(v, np.float64)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def log_lut(log_eps: float, intensity_encoding: str = INTENSITY_ENCODINGS[0]) -> np.ndarray:
+    """L = log(g / 255 + eps) for each gray level g = 0..255 (``"linear"``: log(srgb_to_linear(g / 255) + eps)): (256,) float64.
 
     A table because the input is uint8: one load per pixel instead of a log, and identical
-    gray values give bit-identical L, which the exact-return guarantee relies on.
+    gray values give bit-identical L, which the exact-return guarantee relies on; the
+    encoding changes only the table, never the kernel.
     """
-    return np.log(np.arange(256, dtype=np.float64) / 255.0 + float(log_eps))
+    if intensity_encoding not in INTENSITY_ENCODINGS:
+        raise ValueError(f"intensity_encoding must be one of {INTENSITY_ENCODINGS}, got {intensity_encoding!r}")
+    value = np.arange(256, dtype=np.float64) / 255.0
+    if intensity_encoding == "linear":
+        value = srgb_to_linear(value)
+    return np.log(value + float(log_eps))
 
 
 @dataclass

@@ -48,7 +48,7 @@ def events_attrs(config: ConvertConfig, seed: int, c_pos: float, c_neg: float, s
         "leak_rate_hz": config.leak_rate_hz,
         "hot_pixel_fraction": config.hot_pixel_fraction,
         "hot_pixel_rate_hz": config.hot_pixel_rate_hz,
-        "intensity_encoding": "display",
+        "intensity_encoding": config.intensity_encoding,
         "tie_order": "t, then y * width + x, then emission order",
         "generator_version": __version__,
         "config_json": json.dumps(config.output_dict(), sort_keys=True),
@@ -75,7 +75,7 @@ class SequenceSimulator:
         self.cn = self.cp if (config.threshold_sigma == 0 and self.c_neg == self.c_pos) else threshold_pattern(rng, self.c_neg, config.threshold_sigma, width * height)
         self.noise = NoiseModel.create(rng, seed, config, width, height, t_first_us) if config.noisy else None
         self.refractory_us = config.refractory_us
-        self.lut = esim.log_lut(config.log_eps)
+        self.lut = esim.log_lut(config.log_eps, config.intensity_encoding)
         self.state = esim.new_state(first_frame, t_first_us, self.lut)
         self.width = width
         self.k = 0  # index of the next frame interval

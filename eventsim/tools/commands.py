@@ -16,11 +16,13 @@ _DATA = click.Path(exists=True, file_okay=False, path_type=Path)
 @click.command()
 @click.argument("data", type=_DATA)
 @click.option("--json", "as_json", is_flag=True, help="Print everything as JSON (for scripts).")
-def info(data: Path, as_json: bool) -> None:
+@click.option("--stats", is_flag=True, help="Also read every event: per town and class, events per pixel per second and pixels "
+              "with no event per label window; depth histogram; weather presets (docs/REALISM.md).")
+def info(data: Path, as_json: bool, stats: bool) -> None:
     """Summarise DATA: per split, town and sequence, duration, frames, labels, events, thresholds, depth, classes; exit status 1 if any sequence is unreadable."""
     from eventsim.tools.info import dataset_info, format_info
 
-    result = dataset_info(data)
+    result = dataset_info(data, stats=stats)
     click.echo(json.dumps(result, indent=1) if as_json else format_info(result))
     if result["unreadable"]:
         click.echo(f"{len(result['unreadable'])} sequence(s) of {data} cannot be read; `eventsim validate {data}` lists every problem", err=True)

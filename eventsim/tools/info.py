@@ -1,7 +1,8 @@
 """``eventsim info``: what a dataset holds, per split, town and sequence.
 
 Reads every label frame once (depth range, class histogram) and the events' count and
-attributes; frames and events themselves are not decoded.
+attributes; frames and events themselves are not decoded. With ``stats`` it also reads every
+event once, for the per-class event figures of :mod:`eventsim.tools.stats`.
 """
 
 from pathlib import Path
@@ -101,8 +102,9 @@ def _float(v: Any) -> float | None:
     return None if v is None else float(np.asarray(v))
 
 
-def dataset_info(root: Path) -> dict[str, Any]:
-    """Info of every sequence of ``root`` and totals per split and town.
+def dataset_info(root: Path, *, stats: bool = False) -> dict[str, Any]:
+    """Info of every sequence of ``root`` and totals per split and town; with ``stats``, also ``stats``
+    (:func:`eventsim.tools.stats.dataset_stats` of the readable sequences).
 
     A sequence that cannot be read is listed under ``unreadable`` with the reason (``validate``
     says more), so one damaged file does not hide the rest.
@@ -124,7 +126,12 @@ def dataset_info(root: Path) -> dict[str, Any]:
         tot["events"] += s["events"] or 0
     for tot in splits.values():
         tot["event_rate_hz"] = tot["events"] / tot["duration_s"] if tot["duration_s"] else 0.0
-    return {"root": str(root), "splits": splits, "sequences": sequences, "unreadable": unreadable}
+    result = {"root": str(root), "splits": splits, "sequences": sequences, "unreadable": unreadable}
+    if stats:
+        from eventsim.tools.stats import dataset_stats
+
+        result["stats"] = dataset_stats([ref for ref in refs if ref.key not in unreadable])
+    return result
 
 
 def _fmt_events(n: int | None, rate: float | None) -> str:
@@ -134,7 +141,7 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
 
 
 def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
-    """The short human summary: one line per split, then one per sequence."""
+    """The short human summary: one line per split, then one per sequence; then the stats tables, if any."""
     lines = [f"dataset {info['root']}"]
     # str: a sequence of a town the world does not know has no split (None)
     for split in ("train", "val", "test", *sorted(set(info["splits"]) - {"train", "val", "test"}, key=str)):
@@ -158,4 +165,8 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         )
     for key, reason in info["unreadable"].items():
         lines.append(f"  {key}: unreadable: {reason}")
+    if "stats" in info:
+        from eventsim.tools.stats import format_stats
+
+        lines += ["", format_stats(info["stats"])]
     return "\n".join(lines)
