@@ -134,14 +134,14 @@ def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, devic
 def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, models: list[str], seed: int = 0,
                   device: Optional[str] = None, threads: Optional[int] = None, ray_address: Optional[str] = None,
                   verify: bool = True, iterations: Optional[int] = None, precision: Optional[str] = None,
-                  channels_last: Optional[bool] = None) -> dict[str, Any]:
+                  channels_last: Optional[bool] = None, loader_workers: Optional[int] = None) -> dict[str, Any]:
     """The whole benchmark; returns the results dict also written to ``run_dir/results.json``.
 
     Every model is trained and evaluated once per training seed (:func:`training_seeds`); the
     report's intervals cover the seeds and the test recordings.
     ``verify``: check a reused dataset's files against its dataset.json before reading them.
-    ``iterations``, ``precision``, ``channels_last``: override the profile's (None: the profile's),
-    for training and evaluation alike.
+    ``iterations``, ``precision``, ``channels_last``, ``loader_workers``: override the profile's (None:
+    the profile's), for training and evaluation alike.
 
     Raises:
         any of :data:`benchmark.errors.USER_ERRORS`: naming the option or file, the problem and the fix;
@@ -157,7 +157,7 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     from ramnet.checkpoint import load_checkpoint
 
     profile = get_profile(profile_name)
-    given = {"iterations": iterations, "precision": precision, "channels_last": channels_last}
+    given = {"iterations": iterations, "precision": precision, "channels_last": channels_last, "loader_workers": loader_workers}
     profile = profile.with_overrides(seeds=training_seeds(profile, seed), **{k: v for k, v in given.items() if v is not None})
     if ray_address is not None:
         _import_ray()  # fail before the data stage, not after it
@@ -257,16 +257,19 @@ def main(verbose: bool, debug: bool) -> None:
               help="fp32, or bf16 autocast in training and evaluation (a GPU's fast path) [default: the profile's, fp32].")
 @click.option("--channels-last/--no-channels-last", default=None,
               help="Store weights and activations NHWC (faster cuDNN convolutions) [default: the profile's, off].")
+@click.option("--loader-workers", type=click.IntRange(min=0), default=None,
+              help="Processes that assemble training batches off the training thread (the same batches for any count) [default: the profile's, 4 on paper, 0 on quick].")
 @click.option("--threads", type=click.IntRange(min=1, max=os.cpu_count() or 1), default=None, help="Torch intra-op threads [default: the profile's, 2 on the quick profile; 1 if another job shares a 2-core machine].")
 @click.option("--ray-address", default=None, help="Train the models side by side as Ray tasks, one GPU each ('auto' or HOST:PORT).")
 @click.option("--no-verify", "verify", is_flag=True, flag_value=False, default=True,
               help="Skip checking a reused dataset's files against the sha256 in its dataset.json (1-4 s for the quick profile).")
-def run(data, profile_name, models, run_dir, seed, device, iterations, precision, channels_last, threads, ray_address, verify) -> None:
+def run(data, profile_name, models, run_dir, seed, device, iterations, precision, channels_last, loader_workers, threads, ray_address,
+        verify) -> None:
     """Generate or reuse the data, train every model, evaluate on the test area, write the report."""
     run_dir = run_dir or Path("runs") / profile_name
     results = run_benchmark(profile_name=profile_name, data=data, run_dir=run_dir, models=models, seed=seed,
                             device=device, threads=threads, ray_address=ray_address, verify=verify, iterations=iterations,
-                            precision=precision, channels_last=channels_last)
+                            precision=precision, channels_last=channels_last, loader_workers=loader_workers)
     click.echo(f"results: {run_dir / 'results.md'} ({results['wall_seconds'] / 60:.1f} min)")
 
 

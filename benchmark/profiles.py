@@ -210,7 +210,8 @@ PROFILES: dict[str, Profile] = {
         base_channels=8,
         crop=(64, 128),
         batch_size=2,
-        seeds=(0, 1),
+        # one seed until the quick profile is re-sized (issue 15): two double the ~35 min of training
+        seeds=(0,),
         lr=1e-3,
         lr_halve_every=150,  # half-way, as the released 100 of 201 epochs
         si_lambda=0.5,
@@ -224,7 +225,7 @@ PROFILES: dict[str, Profile] = {
         val_samples=16,
         threads=2,
         notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders with 64x128 crops, "
-              "batch 2, lr 1e-3 for the short schedule, halved after 150 of 300 iterations, two seeds, overlapping training "
+              "batch 2, lr 1e-3 for the short schedule, halved after 150 of 300 iterations, one seed (two after the re-size), overlapping training "
               "samples (step 1 package), validation samples every 9 packages, "
               "SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 leaves the absolute scale untrained at this length).",
     ),

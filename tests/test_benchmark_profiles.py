@@ -51,7 +51,8 @@ def test_folder_without_manifest_is_rejected(tmp_path):
 
 def test_seeds_schedule_and_selection_settings():
     paper, quick, smoke = (get_profile(n) for n in ("paper", "quick", "smoke"))
-    assert (paper.seeds, quick.seeds, smoke.seeds) == ((0,), (0, 1), (0,))
+    # quick keeps one seed until its re-size (issue 15): a second doubles its ~35 min of training
+    assert (paper.seeds, quick.seeds, smoke.seeds) == ((0,), (0,), (0,))
     # the released config: LR x 0.5 after 100 of 201 epochs; the quick profile half-way as well
     assert paper.lr_halve_every == round(paper.iterations * 100 / 201) and quick.lr_halve_every == quick.iterations // 2
     assert paper.loader_workers == 4 and quick.loader_workers == smoke.loader_workers == 0
