@@ -22,6 +22,7 @@ __all__ = [
     "RENDER_NAME",
     "VEHICLE_FIELDS",
     "render_schema",
+    "invalid_depth",
     "RenderWriter",
     "open_render",
     "open_render_group",
@@ -49,6 +50,15 @@ _LABELS_PER_CHUNK = 5
 _VEHICLE_PER_CHUNK = 10_000
 # zstd level 1 inside Blosc with byte shuffle: about as fast as writing raw, several times smaller.
 _COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.shuffle),)
+
+
+def invalid_depth(depth_m: np.ndarray, max_depth_m: float | None = None) -> np.ndarray:
+    """Where ``depth`` breaks the format's rule: NaN, infinite, <= 0, or (if given) above ``max_depth_m``.
+
+    The render writes depth in (0, max_depth_m]; a reader that finds anything else has a damaged file.
+    """
+    bad = ~np.isfinite(depth_m) | (depth_m <= 0)
+    return bad if max_depth_m is None else bad | (depth_m > max_depth_m)
 
 
 def partial_path(path: Path) -> Path:

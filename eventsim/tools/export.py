@@ -53,7 +53,7 @@ from tqdm import tqdm
 from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME, EventsReader
 from eventsim.formats.manifest import load_manifest, verify_recorded
-from eventsim.formats.render_zarr import RENDER_NAME, VEHICLE_FIELDS, open_render
+from eventsim.formats.render_zarr import RENDER_NAME, VEHICLE_FIELDS, invalid_depth, open_render
 from eventsim.tools.dataset import SequenceRef, find_sequences
 from eventsim.version import __version__
 from eventsim.voxel_grids import NUM_BINS, voxel_grids_by_time
@@ -211,7 +211,7 @@ def _sensor_problem(ref: SequenceRef, events: EventsReader, width: int, height: 
 
 def _depth_problem(path: Path, first_label: int, depth: np.ndarray) -> str | None:
     """The message for the first label of ``depth`` (labels from ``first_label`` on) with NaN, infinite or <= 0 values."""
-    bad = ~np.isfinite(depth) | (depth <= 0)
+    bad = invalid_depth(depth)
     if not bad.any():
         return None
     per_label = bad.reshape(len(depth), -1).sum(axis=1)

@@ -27,7 +27,7 @@ from eventsim.errors import FormatError
 from eventsim.formats.checks import order_violation
 from eventsim.formats.events_h5 import EVENT_FIELDS, EVENTS_FORMAT, EVENTS_NAME, EVENTS_SCHEMA, format_tag, open_events_file
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
-from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, open_render_group, render_schema
+from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, invalid_depth, open_render_group, render_schema
 from eventsim.tools.dataset import SequenceRef, find_sequences
 
 __all__ = ["Problem", "validate_dataset", "validate_render", "validate_events"]
@@ -140,7 +140,7 @@ def _check_layout(rep: _Report, path: Path, arrays: dict[str, Any], sizes: dict[
 
 def _check_depth(rep: _Report, path: Path, depth: Any, max_depth: float) -> None:
     for i, d in enumerate(_blocks(depth, _BLOCK)):
-        bad = ~np.isfinite(d) | (d <= 0) | (d > max_depth)
+        bad = invalid_depth(d, max_depth)
         if bad.any():
             frame = i * _BLOCK + int(np.argmax(bad.reshape(len(d), -1).any(axis=1)))
             rep.add(path, f"depth has {int(bad.sum())} value(s) that are NaN, infinite, <= 0 or > max_depth_m {max_depth} (first in label {frame})")
