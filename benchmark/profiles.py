@@ -52,6 +52,9 @@ class DataSpec:
     height: int = 80
     rate_hz: int = 500
     label_rate_hz: int = 25
+    # Sun shadows: in the paper profile (it renders on a cluster or GPU), not where the render
+    # time on a laptop CPU would double (docs/PERFORMANCE.md).
+    shadows: bool = False
     seed: int = 0
     workers: int = 2
 
@@ -66,7 +69,7 @@ class DataSpec:
         from eventsim.render.config import RenderConfig  # here, not at the top: `benchmark --help` loads no zarr
 
         return RenderConfig(seconds=self.seconds, width=self.width, height=self.height, rate_hz=self.rate_hz,
-                            label_rate_hz=self.label_rate_hz)
+                            label_rate_hz=self.label_rate_hz, shadows=self.shadows)
 
     def towns(self) -> tuple[tuple[int, int], ...]:
         """(town, number of sequences) for every town the spec renders, training towns first."""
@@ -199,7 +202,7 @@ class Profile:
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         name="paper",
-        data=DataSpec(train_sequences=40, town5_sequences=40, seconds=10.0, width=512, height=256, workers=16),
+        data=DataSpec(train_sequences=40, town5_sequences=40, seconds=10.0, width=512, height=256, workers=16, shadows=True),
         loader_workers=4,  # the released config's num_workers
         notes="The paper's settings (Sec. III-F): 224x224 crops, batch 8, Adam 3e-4 halved every 100 of 201 epochs' worth of "
               "iterations, base 32, L = 10, 27k iterations; for a GPU.",

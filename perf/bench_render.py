@@ -1,7 +1,8 @@
 """Render-stage throughput on the real towns.
 
 Usage:
-    .venv/bin/python perf/bench_render.py [--towns 1 2 3 5] [--frames 300] [--seconds 2] [--json OUT]
+    .venv/bin/python perf/bench_render.py [--towns 1 2 3 5] [--frames 300] [--seconds 2] [--supersample 2] [--shadows]
+        [--view-distance 250] [--no-end-to-end] [--json OUT]
 
 For each town it measures, in one process and in two processes side by side (one per core):
   - the 500 Hz path: gray frames/s (lit pass + RGB read-back + gray conversion + culling),
@@ -32,26 +33,22 @@ import numpy as np  # noqa: E402
 
 import scenes  # noqa: E402
 from eventsim.render.config import RenderConfig  # noqa: E402
-from eventsim.render.renderer import CameraRenderer  # noqa: E402
-from eventsim.render.sequence import fog_within_view, render_sequence  # noqa: E402
+from eventsim.render.sequence import camera_renderer, render_sequence  # noqa: E402
 from eventsim.seeds import sequence_seed  # noqa: E402
 
 
-def measure_town(town: int, frames: int) -> dict:
-    """Per-pass throughput while driving through ``town`` (one process)."""
-    cfg = RenderConfig()
+def measure_town(town: int, frames: int, settings: dict) -> dict:
+    """Per-pass throughput while driving through ``town`` (one process), RenderConfig(**settings)."""
+    cfg = RenderConfig(**settings)
     seed = sequence_seed(0, town, 0)
     split = scenes.town_split(town, 0)
     scene = scenes.build_scene(town, seed=seed, camera=scenes.CameraConfig(width=cfg.width, height=cfg.height), split=split)
     model = scene.compile()
-    fog_within_view(model, cfg.view_distance_m)
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
-    classes = model.geom_user[:, 0].astype(np.uint8)
-    out = {"town": town, "ngeom": int(model.ngeom)}
-    with CameraRenderer(model, scenes.CAMERA_NAME, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m, class_of_geom=classes,
-                        sky_class=scenes.SKY_CLASS, view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as r:
+    out = {"town": town, "ngeom": int(model.ngeom), "settings": settings}
+    with camera_renderer(model, cfg, scene.weather) as r:
         drawn, gray_s, label_s, phys_s = [], 0.0, 0.0, 0.0
         for i in range(frames):
             t0 = time.perf_counter()
@@ -82,8 +79,8 @@ def _pair(fn, *args) -> list:
         return [f.result() for f in [pool.submit(fn, *args), pool.submit(fn, *args)]]
 
 
-def _end_to_end(town: int, index: int, seconds: float, root: str) -> float:
-    cfg = RenderConfig(seconds=seconds)
+def _end_to_end(town: int, index: int, seconds: float, root: str, settings: dict) -> float:
+    cfg = RenderConfig(seconds=seconds, **settings)
     t0 = time.perf_counter()
     render_sequence(root=root, town=town, index=index, master_seed=0, config=cfg.to_dict())
     return time.perf_counter() - t0
@@ -94,19 +91,26 @@ def main() -> None:
     ap.add_argument("--towns", type=int, nargs="+", default=list(scenes.TOWNS))
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--supersample", type=int, default=RenderConfig.supersample)
+    ap.add_argument("--shadows", action="store_true")
+    ap.add_argument("--view-distance", type=float, default=RenderConfig.view_distance_m, help="0: no distance rule")
+    ap.add_argument("--no-end-to-end", action="store_true", help="per-pass figures only")
     ap.add_argument("--json", type=str, default=None)
     args = ap.parse_args()
+    settings = {"supersample": args.supersample, "shadows": args.shadows, "view_distance_m": args.view_distance or None}
     results = []
     for town in args.towns:
-        one = measure_town(town, args.frames)
-        two = _pair(measure_town, town, args.frames)
+        one = measure_town(town, args.frames, settings)
+        two = _pair(measure_town, town, args.frames, settings)
+        e2e_1 = e2e_2 = float("nan")
         with tempfile.TemporaryDirectory() as root:
-            e2e_1 = _end_to_end(town, 0, args.seconds, root)
-            ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(2, mp_context=ctx) as pool:
-                t0 = time.perf_counter()
-                list(pool.map(_end_to_end, [town, town], [2, 4], [args.seconds] * 2, [root] * 2))
-                e2e_2 = time.perf_counter() - t0
+            if not args.no_end_to_end:
+                e2e_1 = _end_to_end(town, 0, args.seconds, root, settings)
+                ctx = mp.get_context("spawn")
+                with ProcessPoolExecutor(2, mp_context=ctx) as pool:
+                    t0 = time.perf_counter()
+                    list(pool.map(_end_to_end, [town, town], [2, 4], [args.seconds] * 2, [root] * 2, [settings] * 2))
+                    e2e_2 = time.perf_counter() - t0
         row = {
             **one,
             "gray_fps_2proc_total": sum(p["gray_fps"] for p in two),

@@ -1,9 +1,10 @@
 """The scene builder: one sequence's world as an MjSpec, with the plan its driver follows.
 
-Geoms are added in a fixed order (ground, the town's static plan, parked cars, traffic bodies,
-pedestrian bodies, the ego car) and every random draw comes from its own stream of the sequence
-seed (weather, route, traffic, pedestrians, parked cars), so a world is a pure function of
-(town, split, seed, camera).
+Geoms are added in a fixed order (ground, the town's static plan, the far field, the lamps' light
+pools when lit, parked cars, traffic bodies, pedestrian bodies, the ego car with its headlights and
+the sun's anchor) and every random draw comes from its own stream of the sequence seed (weather,
+route, traffic, pedestrians, parked cars; the far field seeds its own from the same inputs), so a
+world is a pure function of (town, split, seed, camera).
 """
 
 import math
@@ -16,9 +17,10 @@ from scenes.camera import CAMERA_NAME, CameraConfig
 from scenes.classes import CLASSES, SemanticClass
 from scenes.config import FIRST_STOP_AFTER_M, N_PEDS, N_TRAFFIC, PARKED_FRACTION, TOWN_STYLES, split_area
 from scenes.driver import Driver, DriverPlan, Route, make_route, speed_profile
+from scenes.farfield import far_field
 from scenes.layout import AREAS, MAP_SEEDS, Layout, town_layout
-from scenes.textures import png
-from scenes.town import G, Plan, car_geoms, material_spec, parked_cars, town_plan
+from scenes.textures import finish, pick_variant, png
+from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, car_geoms, material_spec, parked_cars, town_plan
 from scenes.vehicle import EGO_BODY, add_ego_car
 from scenes.weather import draw_weather
 
@@ -26,6 +28,24 @@ __all__ = ["Scene", "build_scene", "EXTENT_M"]
 
 # MuJoCo's unit of visual distance (stat.extent): fog and clip planes are written in it.
 EXTENT_M = 100.0
+ZFAR_M = 2500.0
+# The sun's shadow box: +-SHADOW_HALF_M around a point SUN_AHEAD_M ahead of the ego car, SHADOW_SIZE texels
+# across (10 cm texels); the light stands SUN_DISTANCE_M up its beam, above the tallest building.
+SHADOW_HALF_M = 50.0
+SHADOW_SIZE = 1024
+SUN_AHEAD_M = 30.0
+SUN_DISTANCE_M = 400.0
+# The street-lamp head's material name in town plans, and the builder's material for it (glowing with street_lamps).
+LAMP = "lamp"
+LAMP_MATERIAL = "m:lamp"
+# A lamp's light pool (drawn with street_lamps): half length along the kerb, depth into the road, reach behind the
+# head over the sidewalk, the curb's width (left bare), colour and opacity.
+POOL_HALF_LEN_M = 5.0
+POOL_ROAD_M = 3.5
+POOL_BEHIND_M = 1.0
+CURB_M = 0.24
+POOL_RGB = (1.0, 0.85, 0.6)
+POOL_ALPHA = 0.15
 
 
 @dataclass
@@ -59,35 +79,53 @@ _KIND = {"box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYL
 
 
 class _Materials:
-    """Adds each material (and its texture) to the spec the first time a geom asks for it; returns its name."""
+    """Adds each material (and its texture) to the spec the first time a geom asks for it; returns its name.
 
-    def __init__(self, spec: mujoco.MjSpec) -> None:
-        self.spec, self.mats, self.texs = spec, set(), set()
+    The sequence's texture stream draws one key; each (texture, slot) of a material name takes the
+    variant :func:`scenes.textures.pick_variant` gives that key, and the weather's finish (wet, lit
+    windows) picks the image and the material's scalars. Texture images cost time once per process
+    and variant (cached in scenes.textures).
+    """
+
+    def __init__(self, spec: mujoco.MjSpec, rng: np.random.Generator, weather: dict) -> None:
+        self.spec, self.weather, self.mats, self.texs = spec, weather, set(), set()
+        self.key = int(rng.integers(1 << 32))
 
     def __call__(self, mat: str) -> str:
         name = "m:" + mat
         if mat not in self.mats:
-            tex, uniform, rep, emission = material_spec(mat)
-            if tex not in self.texs:
-                self.spec.assets[f"{tex}.png"] = png(tex)
-                self.spec.add_texture(name=tex, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{tex}.png")
-                self.texs.add(tex)
-            m = self.spec.add_material(name=name, texuniform=uniform, texrepeat=list(rep), specular=0.05, shininess=0.1,
-                                       emission=emission)
-            m.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex
+            tex, slot, uniform, rep, emission = material_spec(mat)
+            look = finish(tex, self.weather)
+            variant = pick_variant(self.key, tex, slot)
+            tname = f"{look.texture}#{variant}"
+            if tname not in self.texs:
+                self.spec.assets[f"{tname}.png"] = png(look.texture, variant, look.darken)
+                self.spec.add_texture(name=tname, type=mujoco.mjtTexture.mjTEXTURE_2D, file=f"{tname}.png")
+                self.texs.add(tname)
+            m = self.spec.add_material(name=name, texuniform=uniform, texrepeat=list(rep), specular=look.specular,
+                                       shininess=look.shininess, emission=max(emission, look.emission))
+            m.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tname
             self.mats.add(mat)
         return name
 
 
-def _add(body: mujoco.MjsBody, g: G, mats: _Materials, pos: list | None = None) -> None:
-    """Add a visual-only geom (no contact) with its class in the user data."""
+# Flat surfaces cast no shadow anyone sees; leaving them out of the shadow map saves its draws.
+_FLAT = frozenset({SemanticClass.ROAD, SemanticClass.ROADLINE, SemanticClass.SIDEWALK, SemanticClass.GROUND,
+                   SemanticClass.WATER})
+
+
+def _add(body: mujoco.MjsBody, g: G, mats: _Materials, pos: list | None = None, castshadow: bool | None = None) -> None:
+    """Add a visual-only geom (no contact) with its class in the user data; flat classes cast no shadow
+    unless ``castshadow`` says otherwise. The street-lamp head takes the builder's own lamp material."""
+    material = LAMP_MATERIAL if g.mat == LAMP else mats(g.mat)
     geom = body.add_geom(type=_KIND[g.kind], size=list(g.size), pos=list(pos if pos is not None else g.pos),
-                         quat=_quat(g.yaw, g.roll), material=mats(g.mat), rgba=list(g.rgba), contype=0, conaffinity=0)
+                         quat=_quat(g.yaw, g.roll), material=material, rgba=list(g.rgba), contype=0, conaffinity=0)
+    geom.castshadow = (g.cls not in _FLAT) if castshadow is None else castshadow
     geom.userdata = [g.cls]
 
 
 def _visual(spec: mujoco.MjSpec, camera: CameraConfig, w: dict) -> None:
-    """Off-screen buffer, clip planes, fog, sky and the two lights of weather ``w``."""
+    """Off-screen buffer, clip planes, fog, shadow map, sky, the fill light and the lamp material of weather ``w``."""
     v = spec.visual
     v.global_.offwidth = max(camera.width, 640)
     v.global_.offheight = max(camera.height, 480)
@@ -95,23 +133,43 @@ def _visual(spec: mujoco.MjSpec, camera: CameraConfig, w: dict) -> None:
     v.quality.numquads = 1
     v.quality.numslices = 12
     v.quality.numstacks = 6
-    v.quality.shadowsize = 1024
+    v.quality.shadowsize = SHADOW_SIZE
     v.headlight.active = 0
     spec.stat.extent = EXTENT_M
     spec.stat.center = [0.0, 0.0, 0.0]
     v.map.znear = 0.1 / EXTENT_M
-    v.map.zfar = 2500.0 / EXTENT_M
-    v.map.fogstart = w["fog_start_m"] / EXTENT_M
-    v.map.fogend = w["fog_end_m"] / EXTENT_M
+    v.map.zfar = ZFAR_M / EXTENT_M
+    # No fog: its range lies past the far plane, so even with MuJoCo's fog flag on nothing fades.
+    fog0, fog1 = (w["fog_start_m"], w["fog_end_m"]) if w["fog_start_m"] is not None else (ZFAR_M, 2 * ZFAR_M)
+    v.map.fogstart = fog0 / EXTENT_M
+    v.map.fogend = fog1 / EXTENT_M
+    v.map.shadowclip = SHADOW_HALF_M / EXTENT_M
     v.map.haze = w["haze"]
     v.rgba.fog = [*w["fog_rgb"], 1.0]
     v.rgba.haze = [*w["sky_horizon"], 1.0]
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                      rgb1=list(w["sky_zenith"]), rgb2=list(w["sky_horizon"]), width=256, height=1536)
-    spec.worldbody.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=w["sun_dir"], pos=[0, 0, 500],
-                             castshadow=False, diffuse=w["sun_diffuse"], ambient=[0, 0, 0], specular=[0.15] * 3)
     spec.worldbody.add_light(name="fill", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=[0.3, 0.2, -1.0], pos=[0, 0, 500],
                              castshadow=False, diffuse=w["fill_diffuse"], ambient=w["ambient"], specular=[0, 0, 0])
+    glow = w["lamp_glow"]
+    spec.add_material(name=LAMP_MATERIAL, rgba=[1.0, 0.88, 0.65, 1.0] if w["street_lamps"] else [0.75, 0.75, 0.72, 1.0],
+                      emission=glow, specular=0.3, shininess=0.5)
+
+
+def _add_sun(spec: mujoco.MjSpec, w: dict) -> None:
+    """The key light (sun or moon), shadow-casting, carried by an anchor ahead of the ego car.
+
+    MuJoCo's shadow of a directional light covers +-shadowclip * extent around the light's position,
+    across its direction. With mode track the light keeps its world direction and its world offset
+    from the anchor, a massless child of the ego body SUN_AHEAD_M ahead of it, so the shadowed box
+    travels with the car and covers more of the road ahead than behind. The sun carries no ambient:
+    the regular pass leaves shadow-casting lights out, and the fill light lights the shadows.
+    """
+    anchor = spec.body(EGO_BODY).add_body(name="sun_anchor", pos=[SUN_AHEAD_M, 0.0, 0.0])
+    pos = -np.asarray(w["sun_dir"]) * SUN_DISTANCE_M
+    anchor.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=w["sun_dir"], pos=pos.tolist(),
+                     mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACK, castshadow=True, diffuse=w["sun_diffuse"], ambient=[0, 0, 0],
+                     specular=[0.15] * 3)
 
 
 # --- what moves: the ego route, traffic, pedestrians ---------------------------------------------------
@@ -205,6 +263,36 @@ def _add_movers(spec: mujoco.MjSpec, dplan: DriverPlan, mats: _Materials, rng_tr
         _add(body, G("sphere", (0.12, 0, 0), (0, 0, 0), 0.0, "person", skin, SemanticClass.PEDESTRIAN), mats, pos=[0, 0, 1.55])
 
 
+def _lamp_pools(plan: Plan, L: Layout, glow: float) -> list[G]:
+    """Faint emissive decals where each street lamp's light falls: one on the road by the kerb, one on the sidewalk,
+    as opaque as ``glow`` says (faint at dusk).
+
+    MuJoCo's classic renderer lights per vertex with fixed-function GL, which has 8 lights, so a real
+    light per lamp is impossible and a spot light would not show on a road box lit only at its
+    corners; a translucent glowing patch under each head stands in for it. Each carries the class of
+    the surface it lies on; the lit pass draws it without writing depth (it is transparent).
+    """
+    out = []
+    rgba = (*POOL_RGB, POOL_ALPHA * glow)
+    for head in (g for g in plan.geoms if g.mat == LAMP):
+        p = np.asarray(head.pos[:2])
+        u = np.array([math.cos(head.yaw), math.sin(head.yaw)])  # towards the road
+        dist, half_w = L.road_distance(np.array([p, p + u]))
+        if dist[0] - dist[1] < 0.9:  # by a junction the nearest road is not the lamp's: no pool rather than a wrong one
+            continue
+        kerb = float(dist[0] - half_w[0])  # head's distance from the kerb line, on the sidewalk side when > 0
+        edge = p + u * kerb
+        c = edge + u * POOL_ROAD_M / 2
+        out.append(G("box", (POOL_HALF_LEN_M, POOL_ROAD_M / 2, 0.002), (float(c[0]), float(c[1]), ROAD_Z + 0.008), head.yaw,
+                     LAMP, rgba, SemanticClass.ROAD))
+        walk = kerb + POOL_BEHIND_M - CURB_M  # the sidewalk from just past the curb to a little behind the head
+        if walk > 0.3:
+            c = edge - u * (CURB_M + walk / 2)
+            out.append(G("box", (POOL_HALF_LEN_M, walk / 2, 0.002), (float(c[0]), float(c[1]), SIDEWALK_Z + 0.025), head.yaw,
+                         LAMP, rgba, SemanticClass.SIDEWALK))
+    return out
+
+
 def _static_classes(plan: Plan) -> dict[str, int]:
     """How many static geoms of each class name the plan holds, in order of first appearance."""
     classes: dict[str, int] = {}
@@ -219,20 +307,27 @@ def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None
     L = town_layout(town, area)
     plan = town_plan(town, area)
     ss = np.random.SeedSequence([int(seed) & ((1 << 63) - 1), town])
-    r_weather, r_route, r_traffic, r_peds, r_parked = (np.random.default_rng(s) for s in ss.spawn(5))
+    r_weather, r_route, r_traffic, r_peds, r_parked, r_textures = (np.random.default_rng(s) for s in ss.spawn(6))
     weather = draw_weather(r_weather)
 
     spec = _new_spec(town, area, camera, weather)
-    mats = _Materials(spec)
+    mats = _Materials(spec, r_textures, weather)
     _add_ground(spec, L, mats)
     for g in plan.geoms:
         _add(spec.worldbody, g, mats)
+    far = far_field(town, area, seed)
+    for g in far:
+        _add(spec.worldbody, g, mats, castshadow=False)  # outside the shadow box
+    pools = _lamp_pools(plan, L, weather["lamp_glow"]) if weather["street_lamps"] else []
+    for g in pools:
+        _add(spec.worldbody, g, mats, castshadow=False)
     parked = parked_cars(plan, r_parked, PARKED_FRACTION[town])
     for g in parked:
         _add(spec.worldbody, g, mats)
     dplan = _driver_plan(L, plan, r_route, r_traffic, r_peds)
     _add_movers(spec, dplan, mats, r_traffic, r_peds)
-    add_ego_car(spec, camera)
+    add_ego_car(spec, camera, headlights=weather["headlights"])
+    _add_sun(spec, weather)
 
     meta = {
         "town": town,
@@ -242,6 +337,8 @@ def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None
         "map_seed": MAP_SEEDS[town],
         "seed": int(seed),
         "geoms_static": 1 + len(plan.geoms),  # the ground and the plan
+        "geoms_far_field": len(far),
+        "geoms_lamp_pools": len(pools),
         "geoms_parked_cars": len(parked),
         "static_classes": _static_classes(plan),
         "n_traffic": len(dplan.traffic),

@@ -1,24 +1,42 @@
 """Procedural textures: numpy + cv2 images encoded as PNG bytes for ``spec.assets``.
 
-Every texture is a pure function of its name (fixed internal seed), cached per process, so building
-a scene costs no image work after the first one. Images are BGR (cv2 order); MuJoCo decodes the PNG.
+A texture is a pure function of its name and a variant number in ``range(BANK)``. A sequence's
+textures are drawn from its seed: a material name carries a slot (``tex#slot``, from a hash of the
+geom's position), and :func:`pick_variant` maps (the sequence's texture key, texture, slot) to one
+variant of the bank. So neighbouring buildings and roads differ, sequences differ, and a process
+makes at most ``BANK`` images of a name (cached). Images are BGR (cv2 order); MuJoCo decodes the PNG.
+
+Names: ``kind`` or ``kind@params`` (a road cross-section, a night facade); see :data:`TEXTURES`.
 
 Mapping notes (MuJoCo 4.0.1 classic renderer, measured): with ``texuniform=True`` a box's *top* face
-tiles with a period of ``2 / texrepeat`` metres along both local x and y, which suits flat surfaces;
-its *side* faces scale with the x/y half-sizes instead of their own size, so vertical surfaces
-(facades, fences, walls) use ``texuniform=False``, where ``texrepeat`` counts repeats per face.
+tiles with a period of ``2 / texrepeat`` metres along local x (texture columns) and y (rows), anchored
+at the face's -x, +y corner (row 0 on the +y edge); its *side* faces scale with the x/y half-sizes
+instead of their own size, so vertical surfaces (facades, fences, walls) use ``texuniform=False``,
+where ``texrepeat`` counts repeats per face, anchored at the face's top edge (a fractional repeat cuts
+the bottom). Road textures (``road@...``) span the carriageway's full width once (v period
+``2 * half_w``, texrepeat v ``1 / half_w``), so the wheel tracks lie where the lanes' wheels run, and
+``ROAD_TILE_M`` along it: their texels are ~3 cm along the road and ~1 cm across, which matches the
+foreshortening of a road seen from 1.5 m (MuJoCo's plain mipmaps pick the level of the longer
+footprint axis, so square texels would blur the across-road detail first).
 """
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import cv2
 import numpy as np
 
-__all__ = ["TEXTURES", "FACADES", "png"]
+from scenes.layout import PARK_W
 
+__all__ = ["TEXTURES", "FACADES", "BANK", "ROAD_TILE_M", "ASPHALT_TILE_M", "LINE_TILE_M", "KERB_TILE_M", "CELLS", "NIGHT",
+           "Finish", "finish", "road_texture", "kind_of", "uniform", "pick_variant", "image", "png", "hash_str"]
 
-def _rng(name: str) -> np.random.Generator:
-    return np.random.default_rng(abs(hash_str(name)))
+BANK = 6  # variants of each texture a sequence may pick from; a process makes at most this many per name
+ROAD_TILE_M = 32.0  # length of road one road texture covers before it repeats
+ASPHALT_TILE_M = 16.0  # period of the plain asphalt (junctions), square
+LINE_TILE_M = 24.0  # length of lane line one line texture covers (four 6 m dash periods)
+KERB_TILE_M = 8.0  # length of kerb one kerb texture covers
+NIGHT = "@night"  # suffix of a facade's night look: dark walls, some windows lit, same layout as by day
 
 
 def hash_str(s: str) -> int:
@@ -29,79 +47,297 @@ def hash_str(s: str) -> int:
     return h
 
 
+def kind_of(name: str) -> str:
+    """The generator of a texture name: the part before its first '@'."""
+    return name.partition("@")[0]
+
+
+def _field(rng: np.random.Generator, h: int, w: int, cells: list[tuple[float, float]], amps: list[float]) -> np.ndarray:
+    """Multi-octave value noise of shape (h, w), tileable: octave k is a random grid of cells[k] = (rows, cols)
+    cells, wrap-padded and resized (cubic), weighted by amps[k]. Not clipped."""
+    out = np.zeros((h, w), np.float32)
+    for (cy, cx), a in zip(cells, amps):
+        cy, cx = max(1, int(round(cy))), max(1, int(round(cx)))
+        g = np.pad(rng.uniform(-1, 1, (cy, cx)).astype(np.float32), ((0, 1), (0, 1)), mode="wrap")
+        up = cv2.resize(g, (w + w // cx, h + h // cy), interpolation=cv2.INTER_CUBIC)
+        out += a * up[:h, :w]
+    return out
+
+
 def _noise(rng: np.random.Generator, size: int, scales=(4, 16, 64), amps=(0.5, 0.3, 0.2)) -> np.ndarray:
-    """Multi-octave value noise in [-1, 1], tileable (wrap-around resize of a small random grid)."""
-    out = np.zeros((size, size), np.float32)
-    for s, a in zip(scales, amps):
-        g = rng.uniform(-1, 1, (s, s)).astype(np.float32)
-        g = np.pad(g, ((0, 1), (0, 1)), mode="wrap")
-        up = cv2.resize(g, (size + size // s, size + size // s), interpolation=cv2.INTER_CUBIC)
-        out += a * up[:size, :size]
-    return np.clip(out, -1, 1)
+    """Square noise in [-1, 1] with ``scales`` cells across per octave."""
+    return np.clip(_field(rng, size, size, [(s, s) for s in scales], list(amps)), -1, 1)
 
 
-def _tint(gray: np.ndarray, bgr) -> np.ndarray:
-    return np.clip(gray[..., None] * np.asarray(bgr, np.float32)[None, None, :] / 255.0, 0, 255).astype(np.uint8)
-
-
-# --- flat surfaces ---------------------------------------------------------------------------------
-
-def _asphalt(name: str) -> np.ndarray:
-    rng, n = _rng(name), 256
-    g = 92 + 22 * _noise(rng, n, (8, 32, 128), (0.3, 0.3, 0.4))
-    speck = rng.random((n, n)) < 0.04
-    g[speck] += rng.uniform(-35, 35, speck.sum())
-    img = np.clip(g, 0, 255).astype(np.uint8)
-    img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-    for _ in range(6):  # cracks and tar patches
-        p = rng.integers(0, n, 2)
-        pts = [p]
-        for _ in range(rng.integers(3, 7)):
-            p = np.clip(p + rng.integers(-25, 26, 2), 0, n - 1)
-            pts.append(p)
-        cv2.polylines(img, [np.array(pts, np.int32)], False, (45, 45, 45), int(rng.integers(1, 3)))
-    for _ in range(3):
-        c = rng.integers(20, n - 20, 2)
-        cv2.ellipse(img, (int(c[0]), int(c[1])), (int(rng.integers(8, 25)), int(rng.integers(5, 15))), float(rng.uniform(0, 180)), 0, 360, (70, 70, 72), -1)
-    return img
-
-
-def _line(name: str, dashed: bool) -> np.ndarray:
-    rng = _rng(name)
-    img = np.full((16, 128), 235, np.float32) + 12 * rng.standard_normal((16, 128))
-    if dashed:  # 128 px = one period: dash in the first half
-        img[:, 64:] = 92 + 15 * rng.standard_normal((16, 64))
-    return cv2.cvtColor(np.clip(img, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
-
-
-def _crosswalk(name: str) -> np.ndarray:
-    base = _asphalt("asphalt")[:128, :128].copy()
-    for k in range(0, 128, 32):  # stripes along u
-        base[:, k:k + 16] = (232, 232, 232)
-    return base
-
-
-def _sidewalk(name: str) -> np.ndarray:
-    rng, n = _rng(name), 256
-    g = 170 + 18 * _noise(rng, n, (8, 32, 128), (0.4, 0.3, 0.3))
-    tiles = rng.uniform(-14, 14, (4, 4))
-    g += np.kron(tiles, np.ones((64, 64)))
-    g[::64, :] = 105
-    g[:, ::64] = 105
-    g[1::64, :] = 125
-    g[:, 1::64] = 125
+def _gray(g: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
 
 
-def _concrete(name: str) -> np.ndarray:
-    rng, n = _rng(name), 128
+# --- asphalt and what is painted on it ---------------------------------------------------------------
+
+def _walk(rng: np.random.Generator, start: np.ndarray, step: np.ndarray, n: int, h: int, w: int) -> np.ndarray:
+    """A crack's polyline: ``n`` steps of mean ``step`` (px, x/y) with sideways wander, clipped to the image."""
+    pts = [start]
+    for _ in range(n):
+        d = step + rng.normal(0, 0.45, 2) * np.abs(step).max()
+        pts.append(np.clip(pts[-1] + d, 0, (w - 1, h - 1)))
+    return np.round(pts).astype(np.int32)
+
+
+def _asphalt(rng: np.random.Generator, h: int, w: int, row_m: float, col_m: float, tracks: tuple = (),
+            thermal: bool = False) -> np.ndarray:
+    """Gray asphalt (float, 0-255) of h rows of ``row_m`` metres by w columns of ``col_m`` metres.
+
+    Built in log intensity, as a camera sees contrast: mottling at 0.7-8 m (a few percent), the
+    aggregate per texel (stones and voids, a few percent), repair patches (10-25% darker or lighter,
+    with cut edges), cracks and sealed cracks, with ``thermal`` a few cracks across the whole width (rows:
+    an aged road's transverse cracks), a transverse joint at column 0 (where one road box
+    meets the next) and sometimes another, and darker, smoother wheel tracks centred on the rows in
+    ``tracks`` (the tyres polish the aggregate and leave rubber).
+    """
+    py, px = 1.0 / row_m, 1.0 / col_m
+    cells = [(h / (m * py), w / (m * px)) for m in (8.0, 2.5, 0.7, 0.25)]
+    L = _field(rng, h, w, cells, [0.13, 0.12, 0.1, 0.09])
+    grain = 0.06 * rng.standard_normal((h, w), dtype=np.float32)
+    grain += cv2.GaussianBlur(0.16 * rng.standard_normal((h, w), dtype=np.float32), (0, 0), 1.2)  # stones of 2-4 cm
+    u = rng.random((h, w), dtype=np.float32)
+    grain[u < 0.05] += 0.22  # light stones
+    grain[u > 0.98] -= 0.3  # voids
+    rows = np.arange(h, dtype=np.float32)[:, None]
+    wear = np.zeros((h, 1), np.float32)
+    for t in tracks:
+        wear = np.maximum(wear, np.exp(-0.5 * ((rows - t) / (0.22 * py)) ** 2))
+    wear = wear * (0.75 + 0.25 * _field(rng, 1, w, [(1, w / (6 * px))], [1.0]))
+    L += grain * (1 - 0.6 * wear) - 0.16 * wear
+    marks = np.zeros((h, w), np.float32)
+    for _ in range(int(rng.integers(3, 8))):  # repair patches, axis-aligned like utility cuts
+        ph, pw = int(rng.uniform(0.6, 2.5) * py), int(rng.uniform(0.6, 3.5) * px)
+        y0, x0 = int(rng.integers(0, max(1, h - ph))), int(rng.integers(4, max(5, w - pw - 4)))
+        tone = rng.choice([-1, 1]) * rng.uniform(0.12, 0.3)
+        patch = L[y0:y0 + ph, x0:x0 + pw]
+        patch[:] = 0.4 * patch + tone + 0.03 * rng.standard_normal(patch.shape, dtype=np.float32)
+        cv2.rectangle(marks, (x0, y0), (x0 + pw, y0 + ph), -0.3, 2)
+    for _ in range(int(rng.integers(8, 20))):  # cracks, mostly along the road; some sealed with tar (wide, dark)
+        sealed = rng.random() < 0.4
+        ang = rng.normal(0, 0.35) + (np.pi / 2 if rng.random() < 0.25 else 0.0)
+        step = np.array([np.cos(ang) * 0.4 * px, np.sin(ang) * 0.4 * py])
+        pts = _walk(rng, rng.uniform((0, 0), (w, h)), step, int(rng.integers(4, 16)), h, w)
+        cv2.polylines(marks, [pts], False, -0.4 if sealed else -0.6, 6 if sealed else 2)
+    for _ in range(int(rng.integers(0, 4)) if thermal else 0):  # thermal cracks: across the whole width
+        x = rng.uniform(0, w)
+        pts = _walk(rng, np.array([x, 0.0]), np.array([0.0, 0.5 * py]), int(np.ceil(h / (0.5 * py))) + 2, h, w)
+        cv2.polylines(marks, [pts], False, -0.5, 2)
+    marks[:, :2] = -0.35  # the transverse joint where texture tiles (and road boxes) meet
+    if rng.random() < 0.5:
+        x = int(rng.integers(w // 4, 3 * w // 4))
+        marks[:, x:x + 2] = -0.3
+        L[:, x + 2:] += rng.uniform(-0.04, 0.04)  # the two pours differ in tone
+    L += marks
+    return 96.0 * np.exp(L, out=L)
+
+
+def road_texture(lanes: int, lane_w: float, park: bool) -> str:
+    """The texture name of a carriageway's cross-section (see the module notes for its mapping)."""
+    return f"road@{lanes},{lane_w:g},{int(park)}"
+
+
+def _road(name: str, rng: np.random.Generator) -> np.ndarray:
+    """The whole width of a carriageway (rows, row 0 at its +y edge) by ROAD_TILE_M of its length (columns),
+    with the wheel tracks of every driving lane (wheels 0.8 m either side of the lane's centre)."""
+    lanes, lane_w, park = (float(v) for v in name.partition("@")[2].split(","))
+    half_w = lanes * lane_w + (PARK_W if park else 0.0)
+    h, w = 512, 1024
+    row_m = 2 * half_w / h
+    centres = [s * (k + 0.5) * lane_w for k in range(int(lanes)) for s in (-1, 1)]
+    tracks = tuple((half_w - (c + d)) / row_m for c in centres for d in (-0.8, 0.8))
+    return _gray(_asphalt(rng, h, w, row_m, ROAD_TILE_M / w, tracks, thermal=True))
+
+
+def _plain_asphalt(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 512
+    return _gray(_asphalt(rng, n, n, ASPHALT_TILE_M / n, ASPHALT_TILE_M / n))
+
+
+def _paint_cover(rng: np.random.Generator, h: int, w: int, col_m: float, wear: float) -> np.ndarray:
+    """Where worn paint still covers (bool, h x w): ragged edges along the rows' ends and worn-off patches."""
+    rows = np.abs(np.arange(h, dtype=np.float32)[:, None] - (h - 1) / 2)
+    edge = h / 2 - 1.0 - 1.5 * np.abs(_field(rng, 1, w, [(1, w * col_m / 0.3), (1, w * col_m / 0.05)], [1.0, 0.6]))
+    worn = _field(rng, h, w, [(2, w * col_m / 0.8), (4, w * col_m / 0.15)], [1.0, 0.5])
+    return (rows < edge) & (worn > wear - 1.0)
+
+
+def _line(rng: np.random.Generator, dashed: bool) -> np.ndarray:
+    """A lane line's full width (rows) by LINE_TILE_M of its length (columns): paint faded by a slow factor, worn in
+    patches, with ragged edges; dashed, 3 m dashes with 3 m gaps, each dash worn differently."""
+    h, w = 32, 1024
+    col_m = LINE_TILE_M / w
+    cover = _paint_cover(rng, h, w, col_m, rng.uniform(0.0, 0.35))
+    if dashed:
+        x = (np.arange(w) * col_m + rng.normal(0, 0.02, w)) % 6.0
+        cover &= (x < 3.0)[None, :]
+    paint = 230 * (0.88 + 0.12 * _field(rng, 1, w, [(1, 5)], [1.0])) * (1 + rng.normal(0, 0.04, (h, w)))
+    under = 96 * (1 + rng.normal(0, 0.06, (h, w)))
+    return _gray(np.where(cover, paint, under))
+
+
+def _crosswalk(name: str, rng: np.random.Generator) -> np.ndarray:
+    """4 m of asphalt with 0.5 m stripes every metre along the columns: ragged stripe edges, paint worn in patches."""
+    n, px_m = 256, 4.0 / 256
+    g = _asphalt(rng, n, n, px_m, px_m)
+    x = np.arange(n)[None, :] * px_m + 0.03 * _field(rng, n, 1, [(n * px_m / 0.2, 1)], [1.0])
+    worn = _field(rng, n, n, [(5, 5), (24, 24)], [1.0, 0.5]) < -0.45
+    paint = (x % 1.0 < 0.5) & ~worn
+    return _gray(np.where(paint, 228 * (1 + rng.normal(0, 0.04, (n, n))), g))
+
+
+# --- sidewalks and kerbs -------------------------------------------------------------------------------
+
+def _slabs(rng: np.random.Generator, h: int, w: int, px_m: float, slab_m: tuple[float, float], base: float,
+           tone: float) -> np.ndarray:
+    """Gray (float) of slabs slab_m (along rows, along columns) in metres with dark joints, a tone per slab,
+    mottling, grain and a few cracked slabs; ``px_m`` metres per texel."""
+    sy, sx = (max(2, int(round(s / px_m))) for s in slab_m)
+    ny, nx = -(-h // sy), -(-w // sx)
+    per = np.kron(rng.normal(0, tone, (ny, nx)), np.ones((sy, sx)))[:h, :w]
+    L = per + _field(rng, h, w, [(h * px_m / 3, w * px_m / 3), (h * px_m / 0.6, w * px_m / 0.6)], [0.05, 0.03])
+    L += rng.normal(0, 0.03, (h, w))
+    marks = np.zeros((h, w), np.float32)
+    for _ in range(int(rng.integers(2, 6))):  # cracked slabs
+        y, x = int(rng.integers(0, ny)) * sy, int(rng.integers(0, nx)) * sx
+        pts = _walk(rng, np.array([x, y + rng.uniform(0, sy)]), np.array([sx / 4, rng.normal(0, sy / 8)]), 4, h, w)
+        cv2.polylines(marks, [pts], False, -0.3, 1)
+    for _ in range(int(rng.integers(3, 9))):  # stains and gum
+        c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+        r = int(rng.uniform(0.02, 0.25) / px_m)
+        cv2.circle(marks, c, max(1, r), float(-rng.uniform(0.08, 0.2)), -1)
+    marks[::sy, :] = -0.4
+    marks[:, ::sx] = -0.4
+    marks[1::sy, :] = np.minimum(marks[1::sy, :], -0.15)
+    return base * np.exp(L + marks)
+
+
+def _sidewalk(name: str, rng: np.random.Generator) -> np.ndarray:
+    """8 m square of paving slabs (a size per variant), their rows aligned to the strip's +y edge."""
+    n, tile = 512, 8.0
+    slab = [(0.5, 0.5), (0.8, 0.8), (0.5, 1.0), (1.0, 1.0)][int(rng.integers(4))]
+    return _gray(_slabs(rng, n, n, tile / n, slab, 168.0, 0.07))
+
+
+def _kerb(name: str, rng: np.random.Generator) -> np.ndarray:
+    """The kerb's width (rows) by KERB_TILE_M of its length: 1 m stones with joints, chipped arrises."""
+    h, w = 32, 512
+    g = _slabs(rng, h, w, KERB_TILE_M / w, (1.0, 1.0), 178.0, 0.08)
+    g[:2] *= np.exp(rng.uniform(-0.25, 0, (2, w)))
+    return _gray(g)
+
+
+def _concrete(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 128
     g = 160 + 25 * _noise(rng, n, (4, 16, 64), (0.3, 0.3, 0.4))
     g[:, ::32] -= 50  # expansion joints
-    return cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    return _gray(g)
 
 
-def _grass(name: str) -> np.ndarray:
-    rng, n = _rng(name), 256
+# --- vertical surfaces (one tile per repeat, texuniform off) ---------------------------------------
+
+CELL = 96  # texels per bay and per floor of a facade
+CELLS = 4  # a facade texture is CELLS bays by CELLS floors, so windows vary within a building
+
+# style: wall gray, window box in a cell (x0, y0, x1, y1), frame BGR, frame width, sill, spandrel band
+_FACADE = {
+    "brick": dict(wall=150, box=(24, 18, 72, 74), frame=(205, 205, 210), fw=3, sill=True, band=0),
+    "office": dict(wall=118, box=(5, 8, 91, 80), frame=(72, 72, 78), fw=3, sill=False, band=14),
+    "concrete": dict(wall=190, box=(18, 22, 78, 70), frame=(150, 150, 150), fw=3, sill=True, band=6),
+    "house": dict(wall=205, box=(30, 24, 66, 68), frame=(245, 245, 245), fw=3, sill=True, band=0),
+    "industrial": dict(wall=165, box=(12, 8, 84, 26), frame=(110, 110, 110), fw=2, sill=False, band=0),
+}
+
+
+def _wall_of(style: str, rng: np.random.Generator, n: int) -> np.ndarray:
+    """The wall's gray (float, n x n) by style, with weathering at the scale of the whole tile."""
+    x, y = np.arange(n)[None, :], np.arange(n)[:, None]
+    if style == "brick":  # 15 cm courses, half-bond, a tone per brick, light mortar
+        course = y // 4
+        brick = (x + 4 * (course % 2)) // 8
+        g = 150 * np.exp(rng.normal(0, 0.07, (n // 4 + 1, n // 8 + 2))[course, brick])
+        g = np.where((y % 4 == 0) | ((x + 4 * (course % 2)) % 8 == 0), 0.85 * g, g)
+    elif style == "house":
+        g = 205 - 40 * (y % 12 == 0) - 15 * (y % 12 == 1)
+    elif style == "industrial":  # corrugated metal
+        g = 165 + 30 * np.sin(x * 2 * np.pi / 10.0)
+    elif style == "concrete":  # precast panels, a joint each floor and bay
+        g = 190 * np.exp(np.kron(rng.normal(0, 0.04, (CELLS, CELLS)), np.ones((CELL, CELL))))
+        g = np.where((x % CELL < 2) | (y % CELL < 2), 0.75 * g, g)
+    else:
+        g = np.full((n, n), float(_FACADE[style]["wall"]))
+    return g * np.exp(_field(rng, n, n, [(2, 2), (8, 8), (32, 32)], [0.06, 0.04, 0.03]))
+
+
+def _window(rng: np.random.Generator, h: int, w: int, night: bool, lit: bool) -> np.ndarray:
+    """One window's glass (BGR float): sky reflection by day with blinds and curtains; at night lit warm or dark."""
+    t = np.linspace(0, 1, h)[:, None, None]
+    if night:
+        if not lit:
+            return np.full((h, w, 3), 14.0) * rng.uniform(0.7, 1.3)
+        warm = np.array([rng.uniform(80, 150), rng.uniform(170, 215), 255.0]) * rng.uniform(0.75, 1.0)
+        glass = warm[None, None] * (1.0 - 0.25 * t)
+    else:
+        base = np.array([115, 95, 80], float) * rng.uniform(0.55, 1.15)
+        glass = base[None, None] * (0.75 + 0.55 * t)
+    blind = int(rng.uniform(0, 0.6) * h) if rng.random() < 0.5 else 0
+    glass[:blind] = glass[:blind] * 0.35 + (0.65 * 190 if not night else 0.65 * glass[:blind])
+    if rng.random() < 0.35:  # curtains at the sides
+        cw = int(rng.uniform(0.12, 0.3) * w)
+        tone = rng.uniform(0.4, 0.9)
+        glass[:, :cw] *= tone
+        glass[:, w - cw:] *= tone
+    return glass + rng.normal(0, 4, (h, w, 1))
+
+
+def _facade(name: str, rng: np.random.Generator) -> np.ndarray:
+    """CELLS x CELLS bays and floors of a style (from the name): wall, frames, mullions, sills with their
+    shadow, a spandrel or floor band, and windows that differ one from the next (blinds, curtains, tone).
+    The night look (name ending in NIGHT) has the same layout: a dark wall, a share of the windows lit."""
+    night = name.endswith(NIGHT)
+    style = kind_of(name).split("_", 1)[1]
+    p, n = _FACADE[style], CELL * CELLS
+    wall = _wall_of(style, rng, n)
+    img = np.repeat(wall[..., None], 3, -1)
+    lit_share = rng.uniform(0.25, 0.55)
+    x0, y0, x1, y1 = p["box"]
+    fw, frame = p["fw"], np.asarray(p["frame"], float)
+    for r in range(CELLS):
+        for c in range(CELLS):
+            oy, ox = r * CELL, c * CELL
+            if p["band"]:  # spandrel / floor band at the foot of each floor
+                img[oy + CELL - p["band"]:oy + CELL, ox:ox + CELL] *= 0.7
+            if style == "industrial" and rng.random() < 0.4:
+                continue  # blank bay
+            lit = rng.random() < lit_share
+            img[oy + y0 - fw:oy + y1 + fw, ox + x0 - fw:ox + x1 + fw] = frame
+            img[oy + y0:oy + y1, ox + x0:ox + x1] = _window(rng, y1 - y0, x1 - x0, night, lit)
+            xm = ox + (x0 + x1) // 2
+            img[oy + y0:oy + y1, xm - 1:xm + 1] = frame  # mullion
+            if style in ("office", "concrete"):
+                ym = oy + (y0 + y1) // 2
+                img[ym - 1:ym + 1, ox + x0:ox + x1] = frame
+            if p["sill"]:
+                sy = oy + y1 + fw
+                img[sy:sy + 4, ox + x0 - fw - 3:ox + x1 + fw + 3] = min(255.0, 1.25 * wall[sy:sy + 4, ox + x0].mean())
+                img[sy + 4:sy + 7, ox + x0 - fw - 3:ox + x1 + fw + 3] *= 0.55  # its shadow
+                streak = img[sy + 7:sy + 30, ox + x0:ox + x1]  # rain streaks below the sill
+                streak *= np.linspace(0.85, 1.0, len(streak))[:, None, None]
+    if night:
+        glass = np.zeros((n, n), bool)
+        for r in range(CELLS):
+            for c in range(CELLS):
+                glass[r * CELL + y0:r * CELL + y1, c * CELL + x0:c * CELL + x1] = True
+        img = np.where(glass[..., None], img, img * 0.1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _grass(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 256
     g = _noise(rng, n, (4, 16, 64, 128), (0.3, 0.3, 0.2, 0.2))
     img = np.empty((n, n, 3), np.float32)
     img[..., 0] = 40 + 20 * g
@@ -112,8 +348,8 @@ def _grass(name: str) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _dirt(name: str) -> np.ndarray:
-    rng, n = _rng(name), 256
+def _dirt(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 256
     g = _noise(rng, n, (8, 32, 128), (0.4, 0.3, 0.3))
     img = np.stack([85 + 25 * g, 115 + 30 * g, 130 + 30 * g], -1)
     pebbles = rng.random((n, n)) < 0.03
@@ -121,65 +357,23 @@ def _dirt(name: str) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def _water(name: str) -> np.ndarray:
-    rng, n = _rng(name), 256
+def _water(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 256
     g = _noise(rng, n, (4, 16, 64), (0.3, 0.4, 0.3))
     y = np.arange(n)[:, None]
     g += 0.3 * np.sin(y / 3.0 + 4 * g)
     return np.clip(np.stack([120 + 40 * g, 85 + 25 * g, 40 + 15 * g], -1), 0, 255).astype(np.uint8)
 
 
-# --- vertical surfaces (one tile per repeat, texuniform off) ---------------------------------------
-
-def _facade(name: str) -> np.ndarray:
-    """One bay x one floor: wall around a window, style from the name."""
-    rng, n = _rng(name), 128
-    style = name.split("_", 1)[1]
-    wall = 200 + 20 * _noise(rng, n, (4, 16, 64), (0.3, 0.3, 0.4))
-    if style == "brick":
-        wall = 150 + 12 * _noise(rng, n, (8, 32), (0.5, 0.5))
-        bricks = np.zeros((n, n), np.float32)
-        for r in range(0, n, 8):
-            off = 8 if (r // 8) % 2 else 0
-            bricks[r, :] = -60
-            bricks[r:r + 8, off::16] = -60
-        wall += bricks
-        win, frame, box = (60, 45, 40), (215, 215, 215), (30, 22, 98, 100)
-    elif style == "office":
-        wall = 120 + 10 * _noise(rng, n, (4, 16), (0.5, 0.5))
-        win, frame, box = (115, 85, 60), (70, 70, 75), (6, 10, 122, 118)
-    elif style == "concrete":
-        win, frame, box = (70, 60, 50), (150, 150, 150), (22, 30, 106, 92)
-    elif style == "house":
-        wall = 205 + 10 * _noise(rng, n, (4, 16), (0.5, 0.5))
-        wall[::12, :] -= 45  # siding
-        win, frame, box = (80, 70, 60), (245, 245, 245), (40, 35, 88, 90)
-    else:  # industrial: corrugated metal, a small high window
-        x = np.arange(n)[None, :]
-        wall = 165 + 30 * np.sin(x * 2 * np.pi / 10.0) + 10 * _noise(rng, n, (4, 16), (0.5, 0.5))
-        win, frame, box = (85, 80, 75), (110, 110, 110), (30, 12, 98, 36)
-    img = cv2.cvtColor(np.clip(wall, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
-    x0, y0, x1, y1 = box
-    cv2.rectangle(img, (x0 - 4, y0 - 4), (x1 + 4, y1 + 4), frame, -1)
-    glass = np.clip(np.asarray(win, np.float32)[None, None] * (0.8 + 0.5 * np.linspace(0, 1, y1 - y0)[:, None, None]) + rng.normal(0, 6, (y1 - y0, x1 - x0, 1)), 0, 255)
-    img[y0:y1, x0:x1] = glass.astype(np.uint8)
-    xm = (x0 + x1) // 2
-    cv2.line(img, (xm, y0), (xm, y1), frame, 3)  # mullions
-    if style in ("office", "concrete"):
-        cv2.line(img, (x0, (y0 + y1) // 2), (x1, (y0 + y1) // 2), frame, 3)
-    img[-6:] = (np.asarray(frame) * 0.7).astype(np.uint8)  # floor slab line
-    return img
-
-
-def _bark(name: str) -> np.ndarray:
-    rng, n = _rng(name), 64
+def _bark(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 64
     g = _noise(rng, n, (4, 16), (0.5, 0.5))
     g = cv2.resize(g[:, :16], (n, n))  # vertical streaks
     return np.clip(np.stack([45 + 20 * g, 70 + 25 * g, 95 + 30 * g], -1), 0, 255).astype(np.uint8)
 
 
-def _foliage(name: str) -> np.ndarray:
-    rng, n = _rng(name), 128
+def _foliage(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 128
     img = np.zeros((n, n, 3), np.uint8)
     img[:] = (35, 80, 45)
     for _ in range(500):
@@ -189,12 +383,12 @@ def _foliage(name: str) -> np.ndarray:
     return img
 
 
-def _hedge(name: str) -> np.ndarray:
-    return cv2.resize(_foliage("foliage"), (64, 64))
+def _hedge(name: str, rng: np.random.Generator) -> np.ndarray:
+    return cv2.resize(_foliage(name, rng), (64, 64))
 
 
-def _fence(name: str) -> np.ndarray:
-    rng, n = _rng(name), 64
+def _fence(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 64
     img = np.full((n, n, 3), 200, np.uint8)
     img[:, :] = (150, 175, 195)
     for k in range(0, n, 16):  # wooden slats, dark gaps
@@ -205,24 +399,24 @@ def _fence(name: str) -> np.ndarray:
     return np.clip(img + noise, 0, 255).astype(np.uint8)
 
 
-def _wall(name: str) -> np.ndarray:
-    rng, n = _rng(name), 128
+def _wall(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 128
     g = 150 + 20 * _noise(rng, n, (4, 16, 64), (0.3, 0.3, 0.4))
     for r in range(0, n, 32):  # concrete blocks
         g[r:r + 2, :] = 95
         off = 32 if (r // 32) % 2 else 0
         g[r:r + 32, off::64] = 95
-    return cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    return _gray(g)
 
 
-def _metal(name: str) -> np.ndarray:
-    rng, n = _rng(name), 64
+def _metal(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 64
     g = 170 + 20 * _noise(rng, n, (4, 16), (0.5, 0.5))
     g[28:36, :] -= 50
-    return cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    return _gray(g)
 
 
-def _carbody(name: str) -> np.ndarray:
+def _carbody(name: str, rng: np.random.Generator) -> np.ndarray:
     """Car side: paint (white, tinted by rgba) with a dark window band, door seams and wheels arches."""
     img = np.full((64, 128, 3), 230, np.uint8)
     img[4:26, 18:110] = (40, 35, 30)  # windows
@@ -235,14 +429,14 @@ def _carbody(name: str) -> np.ndarray:
     return img
 
 
-def _tyre(name: str) -> np.ndarray:
+def _tyre(name: str, rng: np.random.Generator) -> np.ndarray:
     img = np.full((32, 32, 3), 25, np.uint8)
     cv2.circle(img, (16, 16), 9, (150, 150, 150), -1)
     cv2.circle(img, (16, 16), 3, (60, 60, 60), -1)
     return img
 
 
-def _person(name: str) -> np.ndarray:
+def _person(name: str, rng: np.random.Generator) -> np.ndarray:
     img = np.zeros((64, 32, 3), np.uint8)
     img[:30] = (230, 230, 230)  # shirt (tinted)
     img[30:] = (110, 70, 45)  # trousers
@@ -250,7 +444,7 @@ def _person(name: str) -> np.ndarray:
     return img
 
 
-def _sign(name: str) -> np.ndarray:
+def _sign(name: str, rng: np.random.Generator) -> np.ndarray:
     kind = name.split("_", 1)[1]
     img = np.full((128, 128, 3), 235, np.uint8)
     if kind == "stop":
@@ -270,29 +464,33 @@ def _sign(name: str) -> np.ndarray:
     return img
 
 
-def _trafficlight(name: str) -> np.ndarray:
+def _trafficlight(name: str, rng: np.random.Generator) -> np.ndarray:
     img = np.full((96, 32, 3), 30, np.uint8)
     for k, c in enumerate([(40, 40, 230), (40, 200, 230), (80, 220, 60)]):
         cv2.circle(img, (16, 16 + 32 * k), 11, c if k != 1 else (30, 70, 80), -1)
     return img
 
 
-def _roof(name: str) -> np.ndarray:
-    rng, n = _rng(name), 64
+def _roof(name: str, rng: np.random.Generator) -> np.ndarray:
+    n = 64
     g = 110 + 25 * _noise(rng, n, (4, 16), (0.5, 0.5))
     g[::8, :] -= 30
-    return cv2.cvtColor(np.clip(g, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    return _gray(g)
+
+
 
 
 FACADES = ("facade_brick", "facade_office", "facade_concrete", "facade_house", "facade_industrial")
 
-# name -> (generator, uniform): uniform textures are world-scaled (flat surfaces), others per face.
+# kind -> (generator(name, rng), uniform): uniform textures are world-scaled (flat surfaces), others per face.
 TEXTURES = {
-    "asphalt": (_asphalt, True),
-    "line_solid": (lambda n: _line(n, False), True),
-    "line_dashed": (lambda n: _line(n, True), True),
+    "road": (_road, True),
+    "asphalt": (_plain_asphalt, True),
+    "line_solid": (lambda n, r: _line(r, False), True),
+    "line_dashed": (lambda n, r: _line(r, True), True),
     "crosswalk": (_crosswalk, True),
     "sidewalk": (_sidewalk, True),
+    "kerb": (_kerb, True),
     "concrete": (_concrete, True),
     "grass": (_grass, True),
     "dirt": (_dirt, True),
@@ -316,11 +514,74 @@ TEXTURES = {
 }
 
 
-@lru_cache(maxsize=None)
-def png(name: str) -> bytes:
-    """PNG bytes of texture ``name`` (a key of TEXTURES); cached per process."""
-    gen, _ = TEXTURES[name]
-    ok, buf = cv2.imencode(".png", gen(name), [cv2.IMWRITE_PNG_COMPRESSION, 1])
+def uniform(name: str) -> bool:
+    """Whether texture ``name`` maps world-scaled (texuniform) or per face."""
+    return TEXTURES[kind_of(name)][1]
+
+
+def pick_variant(key: int, name: str, slot: int) -> int:
+    """The variant (in range(BANK)) that a sequence's texture ``key`` gives ``slot`` of texture ``name``:
+    a hash, so it does not depend on the order in which materials are made."""
+    return int(np.random.SeedSequence([key, hash_str(name), slot]).generate_state(1)[0] % BANK)
+
+
+# --- the material side of the weather ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Finish:
+    """How a material looks under a weather: the texture drawn, the wet darkening of its image (0: none),
+    and the material's specular, shininess and emission."""
+
+    texture: str
+    darken: float
+    specular: float
+    shininess: float
+    emission: float
+
+
+# How much a fully wet surface darkens (dark texels most, so paint keeps its brightness and gains contrast).
+WET_DARKEN = {"road": 0.5, "asphalt": 0.5, "crosswalk": 0.5, "sidewalk": 0.35, "kerb": 0.3, "concrete": 0.3}
+DRY_SPECULAR, DRY_SHININESS = 0.05, 0.1
+WET_SPECULAR, WET_SHININESS = 0.5, 0.7  # a wet surface's gain at wet = 1
+NIGHT_EMISSION = 1.0  # lit windows glow at their texture's colour, unlit by any light
+
+
+def finish(tex: str, weather: dict) -> Finish:
+    """The one table of weather on materials: with ``lit_windows`` a facade takes its night texture and
+    glows; with ``wet`` > 0 (quantised to quarters, so a process makes few images) roads, sidewalks and
+    kerbs darken and turn specular; everything else is as in dry daylight."""
+    kind = kind_of(tex)
+    if weather.get("lit_windows", False) and kind in FACADES:
+        return Finish(tex + NIGHT, 0.0, DRY_SPECULAR, DRY_SHININESS, NIGHT_EMISSION)
+    wet = round(4 * float(weather.get("wet", 0.0))) / 4
+    if kind in WET_DARKEN and wet > 0:
+        return Finish(tex, WET_DARKEN[kind] * wet, DRY_SPECULAR + WET_SPECULAR * wet, DRY_SHININESS + WET_SHININESS * wet, 0.0)
+    return Finish(tex, 0.0, DRY_SPECULAR, DRY_SHININESS, 0.0)
+
+
+# --- images and their cache ---------------------------------------------------------------------------
+
+@lru_cache(maxsize=32)
+def image(name: str, variant: int) -> np.ndarray:
+    """BGR uint8 image of texture ``name``, variant ``variant``: a pure function of the two (a night
+    facade draws from its day texture's seed, so both share a layout). Cached per process."""
+    seed = [hash_str(name.removesuffix(NIGHT)), int(variant)]
+    out = TEXTURES[kind_of(name)][0](name, np.random.default_rng(seed))
+    out.flags.writeable = False
+    return out
+
+
+def _wet(img: np.ndarray, darken: float) -> np.ndarray:
+    """A wet look: each texel darkened by ``darken`` times its darkness (water darkens rough, dark surfaces most)."""
+    f = img.astype(np.float32)
+    return np.clip(f * (1 - darken * (1 - f / 255.0)), 0, 255).astype(np.uint8)
+
+
+@lru_cache(maxsize=160)
+def png(name: str, variant: int = 0, darken: float = 0.0) -> bytes:
+    """PNG bytes of texture ``name`` (see :func:`image`), wet-darkened by ``darken``; cached per process."""
+    img = image(name, variant)
+    ok, buf = cv2.imencode(".png", _wet(img, darken) if darken else img, [cv2.IMWRITE_PNG_COMPRESSION, 0])
     if not ok:
         raise RuntimeError(f"cannot encode texture {name!r}")
     return buf.tobytes()

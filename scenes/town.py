@@ -13,6 +13,8 @@ import numpy as np
 
 from scenes.classes import SemanticClass
 from scenes.layout import AREAS, MAP_SEEDS, PARK_W, Layout, Road, town_layout
+from scenes.textures import (ASPHALT_TILE_M, CELLS, FACADES, KERB_TILE_M, LINE_TILE_M, ROAD_TILE_M, hash_str, road_texture,
+                              uniform)
 
 __all__ = ["G", "Plan", "town_plan", "parked_cars", "car_geoms", "material_spec"]
 
@@ -44,20 +46,31 @@ class Plan:
     bbox: tuple  # xmin, ymin, xmax, ymax of all static geometry
 
 
-def material_spec(mat: str) -> tuple[str, bool, tuple, float]:
-    """Material name -> (texture, texuniform, texrepeat, emission). Names: 'tex' or 'tex|u x v'."""
-    from scenes.textures import TEXTURES
+SLOTS = 3  # texture slots per texture name: neighbouring roads and buildings take different variants
+ROAD_SLOTS = 2  # fewer for the carriageways, whose textures are the largest (2 MiB each with mipmaps)
 
-    tex, _, rep = mat.partition("|")
-    uniform = TEXTURES[tex][1]
+
+def _slot(xy, slots: int = SLOTS) -> int:
+    """The texture slot of a geom at ``xy``: a stable hash of its position, so the (seed-free, cached) plan
+    spreads a sequence's variants over its buildings and roads."""
+    return hash_str(f"{float(xy[0]):.1f},{float(xy[1]):.1f}") % slots
+
+
+def material_spec(mat: str) -> tuple[str, int, bool, tuple, float]:
+    """Material name -> (texture, slot, texuniform, texrepeat, emission). Names: 'tex[#slot][|u x v]'; for a
+    facade u x v count bays and floors, of which its texture holds CELLS x CELLS."""
+    head, _, rep = mat.partition("|")
+    tex, _, slot = head.partition("#")
     if rep:
         u, v = rep.split("x")
         texrepeat = (float(u), float(v))
     else:
-        texrepeat = {"asphalt": (0.5, 0.5), "sidewalk": (1.0, 1.0), "grass": (0.2, 0.2), "dirt": (0.2, 0.2),
+        texrepeat = {"asphalt": (2 / ASPHALT_TILE_M,) * 2, "sidewalk": (0.25, 0.25), "grass": (0.2, 0.2), "dirt": (0.2, 0.2),
                      "water": (0.1, 0.1), "concrete": (0.5, 0.5), "roof": (0.5, 0.5)}.get(tex, (1.0, 1.0))
+    if tex in FACADES:
+        texrepeat = (texrepeat[0] / CELLS, texrepeat[1] / CELLS)
     emission = 0.6 if tex == "trafficlight" else 0.0
-    return tex, uniform, texrepeat, emission
+    return tex, int(slot or 0), uniform(tex), texrepeat, emission
 
 
 def _rgba(rng: np.random.Generator, base: tuple, var: float = 0.08) -> tuple:
@@ -141,7 +154,8 @@ def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray,
     bay = {"facade_office": 3.0, "facade_brick": 3.5, "facade_concrete": 4.0, "facade_house": 4.0, "facade_industrial": 6.0}[style]
     nu, nv = max(1, round(0.5 * (w + d) / bay)), max(1, round(h / floor))
     colour = _rgba(rng, BUILDING_COLOURS[zone][rng.integers(len(BUILDING_COLOURS[zone]))], 0.05)
-    out.append(G("box", (w / 2, d / 2, h / 2), (float(c[0]), float(c[1]), h / 2), _yaw(t), f"{style}|{nu}x{nv}", colour, SemanticClass.BUILDING))
+    slot = _slot(c)
+    out.append(G("box", (w / 2, d / 2, h / 2), (float(c[0]), float(c[1]), h / 2), _yaw(t), f"{style}#{slot}|{nu}x{nv}", colour, SemanticClass.BUILDING))
     if zone == "suburb":  # gable roof: a box rolled 45 degrees about the ridge
         r = (d / 2 + 0.4) / np.sqrt(2)
         roof = _rgba(rng, [(0.55, 0.25, 0.2), (0.3, 0.3, 0.33), (0.45, 0.35, 0.3)][rng.integers(3)], 0.04)
@@ -149,7 +163,7 @@ def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray,
     elif zone == "downtown" and h > 30 and rng.random() < 0.5:  # setback top floors
         h2 = rng.uniform(6, 20)
         out.append(G("box", (w * 0.35, d * 0.35, h2 / 2), (float(c[0]), float(c[1]), h + h2 / 2), _yaw(t),
-                     f"{style}|{max(1, nu // 2)}x{max(1, round(h2 / floor))}", colour, SemanticClass.BUILDING))
+                     f"{style}#{slot}|{max(1, nu // 2)}x{max(1, round(h2 / floor))}", colour, SemanticClass.BUILDING))
     elif zone == "industrial" and rng.random() < 0.4:  # rooftop unit / chimney
         out.append(G("cylinder", (0.6, 4.0, 0), (float(c[0]), float(c[1]), h + 4.0), 0.0, "metal", (0.6, 0.55, 0.5, 1), SemanticClass.STATIC))
 
@@ -168,9 +182,13 @@ def _tree(rng: np.random.Generator, x: float, y: float, out: list[G], scale: flo
 
 
 def _streetlight(x: float, y: float, yaw_to_road: float, out: list[G]) -> None:
+    """A post, an arm reaching over the kerb, and a lamp head under the arm's end. The head's material
+    "lamp" is the builder's (it glows when the weather lights the street lamps; the builder lays the
+    light pools under each head, facing the head's yaw), so it is not a texture of scenes.textures."""
     out.append(G("cylinder", (0.1, 3.6, 0), (x, y, 3.6), 0.0, "metal", (0.45, 0.47, 0.5, 1), SemanticClass.POLE))
     dx, dy = np.cos(yaw_to_road), np.sin(yaw_to_road)
     out.append(G("box", (0.9, 0.12, 0.08), (x + 0.9 * dx, y + 0.9 * dy, 7.1), float(yaw_to_road), "metal", (0.4, 0.42, 0.45, 1), SemanticClass.POLE))
+    out.append(G("box", (0.3, 0.16, 0.05), (x + 1.5 * dx, y + 1.5 * dy, 6.97), float(yaw_to_road), "lamp", (1, 1, 1, 1), SemanticClass.POLE))
 
 
 def _sign(rng: np.random.Generator, x: float, y: float, face_yaw: float, out: list[G], kind: str | None = None) -> None:
@@ -190,22 +208,31 @@ def _trafficlight(x: float, y: float, face_yaw: float, out: list[G]) -> None:
 Sidewalks = list[tuple[np.ndarray, np.ndarray]]  # (p0, p1) pedestrian walking segments
 
 
+def _across(tex: str, slot: int, tile_m: float, half_w: float) -> str:
+    """A strip's material whose texture spans its full width once and ``tile_m`` of its length (texuniform)."""
+    return f"{tex}#{slot}|{2 / tile_m:.6g}x{1 / half_w:.6g}"
+
+
 def _carriageway(r: Road, s0: float, s1: float, ov: float, out: list[G]) -> None:
-    """The asphalt between the junctions and its lines: centre, lane and (with parking or two lanes) edge lines."""
-    _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, "asphalt", (1, 1, 1, 1), SemanticClass.ROAD, out, ov, 0.001)
+    """The asphalt between the junctions and its lines: centre, lane and (with parking or two lanes) edge lines.
+    The asphalt's texture spans the carriageway's width, so its wheel tracks follow the lanes."""
+    slot = _slot(r.pts[0], ROAD_SLOTS)
+    road = _across(road_texture(r.lanes, r.lane_w, r.park), slot, ROAD_TILE_M, r.half_w)
+    _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, road, (1, 1, 1, 1), SemanticClass.ROAD, out, ov, 0.001)
     white, yellow = (0.95, 0.95, 0.95, 1), (0.95, 0.78, 0.25, 1)
     lz = ROAD_Z + 0.004
     line = SemanticClass.ROADLINE
+    dashed, solid = _across("line_dashed", slot, LINE_TILE_M, 0.07), _across("line_solid", slot, LINE_TILE_M, 0.07)
     if r.lanes == 1:
-        _strip(r, s0, s1, 0.0, 0.07, lz, 0.004, "line_dashed|0.333x1", white if r.zone == "suburb" else yellow, line, out, ov)
+        _strip(r, s0, s1, 0.0, 0.07, lz, 0.004, dashed, white if r.zone == "suburb" else yellow, line, out, ov)
     else:
         for o in (-0.15, 0.15):
-            _strip(r, s0, s1, o, 0.06, lz, 0.004, "line_solid|0.1x1", yellow, line, out, ov)
+            _strip(r, s0, s1, o, 0.06, lz, 0.004, _across("line_solid", slot, LINE_TILE_M, 0.06), yellow, line, out, ov)
         for o in (-r.lane_w, r.lane_w):
-            _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_dashed|0.333x1", white, line, out, ov)
+            _strip(r, s0, s1, o, 0.07, lz, 0.004, dashed, white, line, out, ov)
     if r.park or r.lanes > 1:
         for o in (-r.drive_hw + 0.1, r.drive_hw - 0.1):
-            _strip(r, s0, s1, o, 0.07, lz, 0.004, "line_solid|0.1x1", white, line, out, ov)
+            _strip(r, s0, s1, o, 0.07, lz, 0.004, solid, white, line, out, ov)
 
 
 def _sidewalks(r: Road, s0: float, s1: float, ov: float, out: list[G], sidewalks: Sidewalks) -> None:
@@ -213,10 +240,11 @@ def _sidewalks(r: Road, s0: float, s1: float, ov: float, out: list[G], sidewalks
     lv = 0.004 * r.level
     for side in (-1, 1):
         o = side * (r.half_w + r.sidewalk_w / 2)
-        _strip(r, s0 - 1.0, s1 + 1.0, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, "sidewalk", (1, 1, 1, 1),
+        slot = _slot(r.pts[0] * side)  # one slot per side
+        _strip(r, s0 - 1.0, s1 + 1.0, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, f"sidewalk#{slot}", (1, 1, 1, 1),
                SemanticClass.SIDEWALK, out, ov)
         _strip(r, s0 - 1.0, s1 + 1.0, side * (r.half_w + 0.12), 0.12, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv,
-               "concrete", (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, ov)
+               _across("kerb", slot, KERB_TILE_M, 0.12), (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, ov)
         pa, ta = r.sample(s0 + 2)
         pb, tb = r.sample(s1 - 2)
         n = np.array([-ta[1], ta[0]])
@@ -229,7 +257,7 @@ def _zebras(r: Road, s0: float, s1: float, out: list[G]) -> None:
     for s in (s0 + 1.6, s1 - 1.6):
         p, t = r.sample(s)
         out.append(G("box", (r.drive_hw, 1.5, 0.002), (float(p[0]), float(p[1]), ROAD_Z + 0.003), _yaw(t) + np.pi / 2,
-                     "crosswalk|0.5x0.5", (1, 1, 1, 1), SemanticClass.ROADLINE))
+                     f"crosswalk#{_slot(p)}|0.5x0.5", (1, 1, 1, 1), SemanticClass.ROADLINE))
 
 
 def _junctions(L: Layout, out: list[G], occ: _Occupancy) -> None:
@@ -238,7 +266,7 @@ def _junctions(L: Layout, out: list[G], occ: _Occupancy) -> None:
         r = L.roads[L.node_roads[k][0]]
         t = r.sample(0.0 if r.a == k else r.length)[1]
         hw = L.node_hw[k] + 0.4
-        out.append(G("box", (hw, hw, 0.009), (float(p[0]), float(p[1]), ROAD_Z - 0.002 - 0.009), _yaw(t), "asphalt",
+        out.append(G("box", (hw, hw, 0.009), (float(p[0]), float(p[1]), ROAD_Z - 0.002 - 0.009), _yaw(t), f"asphalt#{_slot(p)}",
                      (1, 1, 1, 1), SemanticClass.ROAD))
         occ.stamp_poly(_rect(p, t, hw, hw))
 

@@ -19,6 +19,7 @@ WHEEL_RADIUS_M = 0.34
 MAX_STEER_RAD = 0.6
 DRIVE_TORQUE_NM = 700.0  # per rear wheel at throttle 1
 BRAKE_KV = 260.0  # N m s / rad per wheel at brake 1 (damper)
+HEADLIGHT_CUTOFF_DEG = 28.0
 
 
 def _geom(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
@@ -27,8 +28,21 @@ def _geom(body: mujoco.MjsBody, **kw) -> mujoco.MjsGeom:
     return g
 
 
-def add_ego_car(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
-    """Add body ``ego`` (free joint), its wheels, actuators and the camera ``CAMERA_NAME``."""
+def _add_headlights(car: mujoco.MjsBody, on: bool) -> None:
+    """Two spot lights at the front corners, aimed down the road ahead and a little down; off unless ``on``.
+
+    The classic renderer lights per vertex, so they show on the finely tessellated geoms ahead (cars,
+    people, poles, trees) more than on the large road boxes; they cast no shadow.
+    """
+    for side, y in (("l", 1.0), ("r", -1.0)):
+        car.add_light(name=f"headlight_{side}", type=mujoco.mjtLightType.mjLIGHT_SPOT, pos=[2.2, y * 0.65, 0.7],
+                      dir=[1.0, 0.0, -0.06], cutoff=HEADLIGHT_CUTOFF_DEG, exponent=6.0, attenuation=[1.0, 0.0, 0.0015],
+                      diffuse=[0.85, 0.82, 0.72], ambient=[0, 0, 0], specular=[0.3] * 3, castshadow=False, active=on)
+
+
+def add_ego_car(spec: mujoco.MjSpec, camera: CameraConfig, *, headlights: bool = False) -> None:
+    """Add body ``ego`` (free joint), its wheels, actuators, the camera ``CAMERA_NAME`` and the two headlights
+    (``headlight_l``, ``headlight_r``: spot lights, active only when ``headlights``)."""
     box, sph, cyl = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CYLINDER
     car = spec.worldbody.add_body(name=EGO_BODY, pos=[0, 0, 0.0])
     car.add_freejoint(name="ego_free")
@@ -65,6 +79,7 @@ def add_ego_car(spec: mujoco.MjSpec, camera: CameraConfig) -> None:
         a.set_to_damper(kv=BRAKE_KV)
         a.ctrlrange = [0, 1]
         a.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    _add_headlights(car, headlights)
     # camera: looks along +x; MuJoCo cameras look along -z with y up
     cam = car.add_camera(name=CAMERA_NAME, pos=list(camera.mount_pos_m))
     pitch = np.radians(camera.mount_pitch_deg)

@@ -7,7 +7,7 @@ from conftest import needs_gl
 from render_scenes import wall_scene
 
 from eventsim.errors import ConfigError
-from eventsim.render.renderer import CameraRenderer, gray_of_rgb
+from eventsim.render.renderer import CameraRenderer, box_mean, gray_of_rgb
 from scenes import SKY_CLASS
 from scenes import SemanticClass as C
 
@@ -99,10 +99,68 @@ def test_gray_equals_gray_of_label_rgb_and_culling_changes_no_pixel():
 
 def test_bad_arguments_say_what_to_fix():
     model, classes = wall_scene(distance_m=10.0, width=64, height=32)
-    with pytest.raises(ConfigError, match="off-screen buffer"):
-        CameraRenderer(model, "cam", 4096, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)
+    with pytest.raises(ConfigError, match="supersample must be a whole number"):
+        CameraRenderer(model, "cam", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS, supersample=5)
     with pytest.raises(ConfigError, match="no camera named"):
         CameraRenderer(model, "nope", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)
     model, classes = wall_scene(distance_m=10.0, width=64, height=32, far_m=500.0)
     with pytest.raises(ConfigError, match="far plane"):
         CameraRenderer(model, "cam", 64, 32, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS)
+
+
+# --- anti-aliasing ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("s", [2, 3, 4])
+@pytest.mark.parametrize("kind", ["random", "ties"])
+def test_box_mean_is_the_rounded_mean_of_each_block(s, kind):
+    image = np.random.default_rng(s).integers(0, 256, (4 * s, 5 * s, 3), dtype=np.uint8)
+    if kind == "ties":  # block sums at exactly half a level: rounding up, not to even
+        image = np.zeros_like(image)
+        image[:, ::2] = 1
+        image[::2, :, 1] = 255
+    expected = np.empty((4, 5, 3), np.uint8)
+    for i in range(4):
+        for j in range(5):
+            for c in range(3):
+                block = image[i * s:(i + 1) * s, j * s:(j + 1) * s, c].astype(int)
+                expected[i, j, c] = int(np.floor(block.sum() / (s * s) + 0.5))
+    np.testing.assert_array_equal(box_mean(image, s), expected)
+    np.testing.assert_array_equal(box_mean(image, 1), image)
+
+
+def _edge_scene():
+    spheres = ((12.0, 1.3, 0.4, 2.0, C.PEDESTRIAN), (30.0, -3.1, -0.7, 1.2, C.POLE))
+    return wall_scene(distance_m=60.0, width=128, height=64, wall_class=C.BUILDING, extra_spheres=spheres)
+
+
+def test_supersampled_rgb_is_the_mean_of_the_finer_render_and_labels_stay_exact():
+    model, classes = _edge_scene()
+    _, (rgb2, depth2, semantic2, gray2) = _labels(model, classes, 64, 32, supersample=2)
+    _, (rgb_fine, _, _, _) = _labels(model, classes, 128, 64)
+    _, (_, depth1, semantic1, _) = _labels(model, classes, 64, 32)
+    # each output pixel averages the 2 x 2 samples a render at twice the size takes
+    np.testing.assert_array_equal(rgb2, box_mean(rgb_fine, 2))
+    np.testing.assert_array_equal(gray2, gray_of_rgb(rgb2))
+    # depth and classes: one sample at the pixel centre, the same as without anti-aliasing
+    np.testing.assert_array_equal(depth2, depth1)
+    np.testing.assert_array_equal(semantic2, semantic1)
+
+
+def test_supersampling_blends_edges_that_point_samples_cut():
+    model, classes = _edge_scene()
+    _, (_, _, semantic, gray1) = _labels(model, classes, 64, 32)
+    gray4 = _labels(model, classes, 64, 32, supersample=4)[1][3].astype(int)
+    gray1 = gray1.astype(int)
+    # pixels beside a class edge: the point-sampled image jumps there, the area-sampled one steps
+    edge = np.zeros(semantic.shape, bool)
+    edge[:, 1:] |= semantic[:, 1:] != semantic[:, :-1]
+    edge[:, :-1] |= semantic[:, 1:] != semantic[:, :-1]
+    jump1 = np.abs(np.diff(gray1, axis=1))[edge[:, 1:]].max()
+    jump4 = np.abs(np.diff(gray4, axis=1))[edge[:, 1:]].max()
+    assert jump4 < 0.8 * jump1
+    inside = ~edge
+    inside[:, 1:] &= ~edge[:, :-1]
+    inside[:, :-1] &= ~edge[:, 1:]
+    # away from edges the two agree to within the shading gradient across a pixel
+    assert np.abs(gray4 - gray1)[inside].mean() < 2.0

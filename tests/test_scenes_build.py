@@ -47,9 +47,12 @@ def test_town_builds_and_compiles(models, town, split):
     assert m.stat.extent == pytest.approx(100.0)
     assert m.vis.map.znear * m.stat.extent == pytest.approx(0.1)
     assert m.vis.map.zfar * m.stat.extent == pytest.approx(2500.0)
-    assert not m.light_castshadow.any()
+    # only the sun casts shadows (drawn when the renderer's shadow flag is on)
+    assert [m.light(i).name for i in range(m.nlight) if m.light_castshadow[i]] == ["sun"]
     assert any(m.tex_type == mujoco.mjtTexture.mjTEXTURE_SKYBOX)
     assert m.vis.map.fogend > m.vis.map.fogstart > 0
+    if sc.weather["fog_end_m"] is None:  # no fog: it would start past the far plane if switched on
+        assert m.vis.map.fogstart >= m.vis.map.zfar
     import json
 
     json.dumps(sc.weather)
@@ -112,17 +115,19 @@ def test_split_area():
     assert scenes.split_area(5, None) == ("val", "val") and scenes.split_area(5, "test") == ("test", "test")
 
 
-def _static_bbox(m):
-    world = m.geom_bodyid == 0
-    big = m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
-    sel = world & big
+def _static_bbox(sc, m):
+    """Bounds of the town's own static geoms (the ground and the plan come first; the far field after them)."""
+    sel = np.zeros(m.ngeom, bool)
+    sel[: sc.meta["geoms_static"]] = True
+    sel &= (m.geom_bodyid == 0) & (m.geom_type != mujoco.mjtGeom.mjGEOM_PLANE)
     pos, r = m.geom_pos[sel], m.geom_rbound[sel]
     return np.r_[(pos[:, :2] - r[:, None]).min(0), (pos[:, :2] + r[:, None]).max(0)]
 
 
 def test_town5_areas_disjoint(models):
-    a = _static_bbox(models[(5, "val")][1])
-    b = _static_bbox(models[(5, "test")][1])
+    # each area is built alone, with its own far field around it: the streets must not overlap
+    a = _static_bbox(*models[(5, "val")])
+    b = _static_bbox(*models[(5, "test")])
     gap_x = max(b[0] - a[2], a[0] - b[2])
     gap_y = max(b[1] - a[3], a[1] - b[3])
     assert max(gap_x, gap_y) > 200.0

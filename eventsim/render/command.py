@@ -30,15 +30,19 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--hfov", type=float, default=RenderConfig.hfov_deg, show_default=True, help="Horizontal field of view, 10 to 170 degrees.")
 @click.option("--rate", type=int, default=RenderConfig.rate_hz, show_default=True, help="Render rate of the gray frames, Hz; divides the physics rate (1000 Hz).")
 @click.option("--label-rate", type=int, default=RenderConfig.label_rate_hz, show_default=True, help="Rate of rgb, depth and semantic frames, Hz; divides --rate.")
-@click.option("--view-distance", type=float, default=RenderConfig.view_distance_m, show_default=True, help="Static geometry farther than this (m) is not drawn; 0 draws everything.")
+@click.option("--view-distance", type=float, default=RenderConfig.view_distance_m, show_default=True, help="Beyond this (m) only geometry imaging at least 3 pixels is drawn (buildings, the far field); 0 draws everything.")
+@click.option("--supersample", type=int, default=RenderConfig.supersample, show_default=True, help="Anti-aliasing: each gray/rgb pixel averages N x N samples, 1 to 4 (1: none); depth and labels stay exact.")
+@click.option("--shadows/--no-shadows", default=RenderConfig.shadows, show_default=True, help="Sun shadows (shadow maps); about halves the render speed on a CPU.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
 def render(town: int, sequences: int, first: int, seconds: float, lead_in: float, root: Path, seed: int, resolution: tuple[int, int],
-           hfov: float, rate: int, label_rate: int, view_distance: float, workers: int, overwrite: bool, ray_address: str | None) -> None:
+           hfov: float, rate: int, label_rate: int, view_distance: float, supersample: int, shadows: bool, workers: int,
+           overwrite: bool, ray_address: str | None) -> None:
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
-                          label_rate_hz=label_rate, view_distance_m=view_distance or None)
+                          label_rate_hz=label_rate, view_distance_m=view_distance or None, supersample=supersample,
+                          shadows=shadows)
     render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
                    overwrite=overwrite, ray_address=ray_address)

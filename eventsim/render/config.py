@@ -6,12 +6,14 @@ from typing import Any
 from eventsim.errors import ConfigError, check_number
 from scenes.camera import CameraConfig
 
-__all__ = ["RenderConfig", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
+__all__ = ["RenderConfig", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
 
 # events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
 MAX_SECONDS = 3600.0
 # Ten minutes of driving before the first frame: far more than any drive needs to reach speed.
 MAX_LEAD_IN_S = 600.0
+# Samples per pixel side; 4 (16 samples) already costs about 10x a plain frame on llvmpipe.
+MAX_SUPERSAMPLE = 4
 # The camera's largest image side (scenes.CameraConfig).
 MAX_SIZE_PX = 4096
 # Depth range and view distance: 100 km, beyond any town.
@@ -42,13 +44,19 @@ class RenderConfig:
     label_rate_hz: int = 25
     physics_rate_hz: int = 1000
     max_depth_m: float = 1000.0
-    # Geoms beyond this are not drawn, and the fog is made to end here so that they fade out
-    # rather than pop (docs/PERFORMANCE.md: the cost of rendering grows with geoms drawn).
-    # None draws everything in view, with the weather's own fog.
+    # Level of detail by size: beyond this distance only geoms imaging at least
+    # ``far_pixel_radius`` pixels are drawn (docs/PERFORMANCE.md: the cost of rendering grows
+    # with the geoms drawn). None applies no distance rule.
     view_distance_m: float | None = 250.0
-    # Geoms imaging smaller than this radius (pixels) are not drawn: without anti-aliasing they
-    # would only flicker in single pixels.
+    far_pixel_radius: float = 3.0
+    # Geoms imaging smaller than this radius (pixels) are not drawn: they would cover a pixel or
+    # less and only flicker.
     min_pixel_radius: float = 1.5
+    # Anti-aliasing: each pixel of the gray and RGB streams is the mean of supersample x
+    # supersample samples (depth and labels stay one sample at the pixel centre).
+    supersample: int = 2
+    # Sun shadows (shadow maps): off by default, because they halve the 500 Hz speed on a CPU.
+    shadows: bool = False
 
     def __post_init__(self) -> None:
         # Every range has a documented maximum, so that no value (inf, NaN, 1e300) reaches the
@@ -70,6 +78,10 @@ class RenderConfig:
             raise ConfigError(f"--seconds {self.seconds} gives no label frame at {self.label_rate_hz} Hz")
         check_number("max_depth_m", self.max_depth_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)
         check_number("min_pixel_radius", self.min_pixel_radius, 0, 100, unit="pixels")
+        check_number("far_pixel_radius", self.far_pixel_radius, 0, 100, unit="pixels")
+        _set(self, "supersample", check_number("--supersample", self.supersample, 1, MAX_SUPERSAMPLE, integer=True))
+        if not isinstance(self.shadows, bool):
+            raise ConfigError(f"shadows must be true or false, got {self.shadows!r}")
         if self.view_distance_m is not None:
             try:
                 check_number("--view-distance", self.view_distance_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)

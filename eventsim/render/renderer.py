@@ -5,20 +5,32 @@ and one camera. It takes the simulation state per call and returns numpy arrays:
 
 - :meth:`CameraRenderer.gray` — one lit pass, RGB read back and converted to gray (the 500 Hz
   path: nothing else is rendered or read).
-- :meth:`CameraRenderer.labels` — the lit pass with its depth buffer (rgb, metric z-depth), then
-  one flat segmentation pass for per-pixel geom ids, mapped to class ids.
+- :meth:`CameraRenderer.labels` — the lit pass's RGB, a depth pass (metric z-depth), then one
+  flat segmentation pass for per-pixel geom ids, mapped to class ids.
+
+Anti-aliasing is supersampling: with ``supersample`` s the lit pass is drawn at s x the size and
+each output pixel is the mean of its s x s samples (:func:`box_mean`), which is what a pixel of a
+real sensor does (it integrates the light over its area) and what GL's multisample resolve does
+with MuJoCo's colours. It smooths both geometry edges and textures (each sample picks its mipmap
+level at the finer spacing), unlike multisampling, which on llvmpipe is also slower (measured,
+docs/PERFORMANCE.md). Depth and segmentation are never averaged: they come from a pass at the
+output size, one sample at each pixel's centre, the same geometry as the centre of the s x s
+samples, so an edge pixel holds one surface's depth and class rather than a mix.
 
 MuJoCo draws every geom of the scene whether the camera sees it or not, and llvmpipe's cost grows
 with the number of geoms drawn, so geoms are culled per frame by their bounding spheres:
 
 - against the camera's view frustum: exact, a geom whose bounding sphere misses the frustum
   covers no pixel (tested against MuJoCo's stock Renderer);
-- beyond ``view_distance_m`` (the scenes' fog hides the edge);
-- when the bounding sphere would be smaller than ``min_pixel_radius`` pixels: without
-  anti-aliasing such a geom only flickers in and out of single pixels, which would make noise
-  events rather than structure.
+- when the bounding sphere would image smaller than ``min_pixel_radius`` pixels: such a geom
+  covers a pixel or less, and drawing it would only make it flicker;
+- beyond ``view_distance_m``, when it would image smaller than ``far_pixel_radius`` pixels: level
+  of detail by size, so that big geoms (buildings, the far field) are drawn to the far plane while
+  the many small ones (poles, signs, trees) stop at the view distance, where they image a few
+  pixels at most (their appearing then changes a few pixels, not a region).
 """
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -26,8 +38,9 @@ import mujoco
 import numpy as np
 
 from eventsim.errors import ConfigError
+from eventsim.render.config import MAX_SUPERSAMPLE
 
-__all__ = ["CameraRenderer", "Intrinsics", "intrinsics_of", "gray_of_rgb"]
+__all__ = ["CameraRenderer", "Intrinsics", "intrinsics_of", "gray_of_rgb", "box_mean"]
 
 # MuJoCo's highest geom group; the culled geoms are moved there and the group is switched off.
 _HIDDEN_GROUP = mujoco.mjNGROUP - 1
@@ -64,21 +77,45 @@ def gray_of_rgb(rgb: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
+def box_mean(image: np.ndarray, s: int) -> np.ndarray:
+    """Mean of each s x s block of a (s H, s W, ...) uint8 image, rounded half up, as uint8 (H, W, ...)."""
+    if s == 1:
+        return image
+    h, w = image.shape[0] // s, image.shape[1] // s
+    if s in _CV2_EXACT:
+        # OpenCV's area resize at an integer factor: 0.4 ms at 1024x512 against 2.5 ms below.
+        return cv2.resize(np.ascontiguousarray(image), (w, h), interpolation=cv2.INTER_AREA)
+    total = np.zeros((h, w, *image.shape[2:]), np.uint16)  # at most 16 x 255: fits
+    for i in range(s):
+        for j in range(s):
+            total += image[i::s, j::s]
+    return ((total + (s * s) // 2) // (s * s)).astype(np.uint8)
+
+
+# Factors at which cv2.INTER_AREA rounds exactly as box_mean defines (tested); at 4 it differs.
+_CV2_EXACT = (2, 3)
+
+
 class CameraRenderer:
     """Renders one camera of a model off-screen. Use as a context manager, or call :meth:`close`.
 
     Args:
-        model: the compiled model; its off-screen buffer must be at least width x height.
+        model: the compiled model; its off-screen buffer is enlarged to the supersampled size if
+            it is smaller.
         camera: name of the camera to render.
         width, height: image size in pixels.
         max_depth_m: depth of the sky and the clip value for anything farther.
         class_of_geom: (ngeom,) uint8 semantic class of each geom.
         sky_class: class id of pixels that show no geom.
-        view_distance_m: geoms whose bounding sphere lies entirely farther than this are not
-            drawn; None draws everything in the frustum.
+        view_distance_m: beyond this, only geoms imaging at least ``far_pixel_radius`` are
+            drawn; None applies no distance rule.
         min_pixel_radius: geoms whose bounding sphere would image smaller than this radius in
             pixels are not drawn; 0 draws them all.
+        far_pixel_radius: the imaged radius (pixels) a geom beyond the view distance needs;
+            infinite (the default) draws nothing beyond it.
         fog: turn on MuJoCo's fog (the scene's visual/map fog range).
+        supersample: samples per pixel side of the lit pass (1 = no anti-aliasing).
+        shadows: draw the shadow maps of the scene's shadow-casting lights in the lit pass.
     """
 
     def __init__(
@@ -93,16 +130,19 @@ class CameraRenderer:
         sky_class: int,
         view_distance_m: float | None = None,
         min_pixel_radius: float = 0.0,
+        far_pixel_radius: float = math.inf,
         fog: bool = True,
+        supersample: int = 1,
+        shadows: bool = False,
     ):
         self._gl = None
         self._context = None
-        buf_w, buf_h = model.vis.global_.offwidth, model.vis.global_.offheight
-        if width > buf_w or height > buf_h:
-            raise ConfigError(
-                f"image {width}x{height} exceeds the model's off-screen buffer {buf_w}x{buf_h}: "
-                "set spec.visual.global_.offwidth/offheight when building the scene"
-            )
+        if not (isinstance(supersample, int) and 1 <= supersample <= MAX_SUPERSAMPLE):
+            raise ConfigError(f"supersample must be a whole number in [1, {MAX_SUPERSAMPLE}], got {supersample!r}")
+        # The buffer is the renderer's business: the context allocates it from these at creation.
+        glob = model.vis.global_
+        glob.offwidth = max(glob.offwidth, width * supersample)
+        glob.offheight = max(glob.offheight, height * supersample)
         cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam_id < 0:
             raise ConfigError(f"the model has no camera named {camera!r}")
@@ -131,9 +171,11 @@ class CameraRenderer:
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
         self._scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = bool(fog)
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        self._shadows = bool(shadows)
+        self._ss = supersample
         self._rect = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._rect_ss = mujoco.MjrRect(0, 0, self.width * supersample, self.height * supersample)
 
         self._base_group = model.geom_group.copy()
         if np.any(self._base_group == _HIDDEN_GROUP):
@@ -142,12 +184,14 @@ class CameraRenderer:
         self._cullable = np.flatnonzero(model.geom_rbound > 0)
         self._view_distance_m = view_distance_m
         self._min_pixel_radius = float(min_pixel_radius)
+        self._far_pixel_radius = float(far_pixel_radius)
         self._frustum_normals = _frustum_normals_camera_frame(self.intrinsics)
 
         self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._rgb_ss = np.empty((self.height * supersample, self.width * supersample, 3), dtype=np.uint8)
         self._depth = np.empty((self.height, self.width), dtype=np.float32)
 
-        self._gl = mujoco.GLContext(self.width, self.height)
+        self._gl = mujoco.GLContext(glob.offwidth, glob.offheight)
         self._gl.make_current()
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
@@ -182,20 +226,23 @@ class CameraRenderer:
     def gray(self, data: mujoco.MjData) -> np.ndarray:
         """(H, W) uint8 gray frame of the current state (one lit pass, RGB read back only)."""
         self._update(data)
-        mujoco.mjr_render(self._rect, self._scene, self._context)
-        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
-        return gray_of_rgb(self._rgb)[::-1].copy()
+        return gray_of_rgb(self._lit_rgb())
 
     def labels(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8 of the current state.
 
-        Depth is the distance along the optical axis, from the lit pass's depth buffer; pixels
-        showing no geom (the sky) and anything beyond ``max_depth_m`` read exactly ``max_depth_m``.
+        The RGB is the lit pass of :meth:`gray` (its gray is that frame's gray). Depth is the
+        distance along the optical axis at each pixel's centre; pixels showing no geom (the sky)
+        and anything beyond ``max_depth_m`` read exactly ``max_depth_m``.
         """
         self._update(data)
-        mujoco.mjr_render(self._rect, self._scene, self._context)
-        mujoco.mjr_readPixels(self._rgb, self._depth, self._rect, self._context)
-        rgb = self._rgb[::-1].copy()
+        rgb = self._lit_rgb()
+        if self._ss == 1 and not self._shadows:
+            # The lit pass at the output size already holds the depth buffer.
+            mujoco.mjr_readPixels(None, self._depth, self._rect, self._context)
+        else:
+            self._render(self._rect, shadows=False)
+            mujoco.mjr_readPixels(None, self._depth, self._rect, self._context)
         depth = self._metric_depth(self._depth[::-1])
         geom = self._segment()
         semantic = self._class_lut[geom]
@@ -203,6 +250,16 @@ class CameraRenderer:
         return rgb, depth, semantic
 
     # --- internals ------------------------------------------------------------------------
+
+    def _render(self, rect: mujoco.MjrRect, *, shadows: bool) -> None:
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+        mujoco.mjr_render(rect, self._scene, self._context)
+
+    def _lit_rgb(self) -> np.ndarray:
+        """(H, W, 3) uint8 RGB of the lit pass, top row first, supersampled and averaged down."""
+        self._render(self._rect_ss, shadows=self._shadows)
+        mujoco.mjr_readPixels(self._rgb_ss, None, self._rect_ss, self._context)
+        return box_mean(self._rgb_ss[::-1], self._ss).copy()
 
     def _update(self, data: mujoco.MjData) -> None:
         if self._context is None:
@@ -222,11 +279,13 @@ class CameraRenderer:
         # on the outer side of any frustum plane through the camera centre.
         outside = np.any(rel @ (rot @ self._frustum_normals.T) > radius[:, None], axis=1)
         dist2 = np.einsum("ij,ij->i", rel, rel)
-        if self._view_distance_m is not None:
-            outside |= dist2 > (self._view_distance_m + radius) ** 2
+        # imaged radius ~ f * r / distance (the sphere's centre distance; conservative near it)
+        imaged2 = (self.intrinsics.fx * radius) ** 2
         if self._min_pixel_radius > 0:
-            # imaged radius ~ f * r / distance (the sphere's centre distance; conservative near it)
-            outside |= (self.intrinsics.fx * radius) ** 2 < self._min_pixel_radius**2 * dist2
+            outside |= imaged2 < self._min_pixel_radius**2 * dist2
+        if self._view_distance_m is not None:
+            far = dist2 > (self._view_distance_m + radius) ** 2
+            outside |= far & (imaged2 < self._far_pixel_radius**2 * dist2)
         groups = self._base_group[idx].copy()
         groups[outside] = _HIDDEN_GROUP
         self.model.geom_group[idx] = groups
@@ -247,6 +306,7 @@ class CameraRenderer:
         flags = self._scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         try:
             mujoco.mjr_render(self._rect, self._scene, self._context)
         finally:

@@ -26,14 +26,13 @@ from eventsim.render.config import RenderConfig  # noqa: E402
 from eventsim.render.renderer import CameraRenderer, gray_of_rgb  # noqa: E402
 from eventsim.seeds import sequence_seed  # noqa: E402
 
-__all__ = ["render_sequence", "sequence_attrs", "fog_within_view"]
+__all__ = ["render_sequence", "sequence_attrs", "camera_renderer", "weather_fog"]
 
 log = logging.getLogger(__name__)
 
 
 def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split: str, config: RenderConfig,
-                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene",
-                   fog: dict[str, float]) -> dict[str, Any]:
+                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene") -> dict[str, Any]:
     """The group attributes of render.zarr: provenance, clocks, camera and classes."""
     cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, scenes.CAMERA_NAME)
     camera = renderer.intrinsics.to_dict()
@@ -56,7 +55,7 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
         "camera": camera,
         "max_depth_m": config.max_depth_m,
         "classes": {str(k): v for k, v in scenes.CLASSES.items()},
-        "weather": {**scene.weather, "applied_fog": fog},
+        "weather": {**scene.weather, "fog": weather_fog(scene.weather)},
         "scene": scene.meta,
         "generator_version": __version__,
         "mujoco_version": mujoco.__version__,
@@ -65,20 +64,18 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
     }
 
 
-def fog_within_view(model: mujoco.MjModel, view_distance_m: float | None) -> dict[str, float]:
-    """Make the fog end no farther than the view distance; return the fog range applied, metres.
+def weather_fog(weather: dict) -> bool:
+    """Whether the sequence's weather has fog (its preset sets a fog range; clear presets none)."""
+    return weather.get("fog_end_m") is not None
 
-    Geometry beyond the view distance is not drawn; with the fog complete there, it has faded
-    to the fog colour (the scenes make it the horizon's) before it disappears, so culling makes
-    no visible edge and no events.
-    """
-    extent = model.stat.extent
-    start, end = model.vis.map.fogstart * extent, model.vis.map.fogend * extent
-    if view_distance_m is not None and end > view_distance_m:
-        end = view_distance_m
-        start = min(start, 0.5 * end)
-        model.vis.map.fogstart, model.vis.map.fogend = start / extent, end / extent
-    return {"fog_start_m": float(start), "fog_end_m": float(end)}
+
+def camera_renderer(model: mujoco.MjModel, config: RenderConfig, weather: dict) -> CameraRenderer:
+    """The ego camera's renderer with the settings of ``config`` and the fog of ``weather``."""
+    return CameraRenderer(model, scenes.CAMERA_NAME, config.width, config.height, max_depth_m=config.max_depth_m,
+                          class_of_geom=model.geom_user[:, 0].astype(np.uint8), sky_class=scenes.SKY_CLASS,
+                          view_distance_m=config.view_distance_m, min_pixel_radius=config.min_pixel_radius,
+                          far_pixel_radius=config.far_pixel_radius, fog=weather_fog(weather),
+                          supersample=config.supersample, shadows=config.shadows)
 
 
 def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
@@ -94,20 +91,16 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     scene = scenes.build_scene(town, seed=seed, camera=camera, split=split)
     model = scene.compile()
     model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
-    fog = fog_within_view(model, cfg.view_distance_m)
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
     for _ in range(cfg.n_lead_in):
         driver.step()
-    class_of_geom = model.geom_user[:, 0].astype(np.uint8)
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
-    with CameraRenderer(model, scenes.CAMERA_NAME, cfg.width, cfg.height, max_depth_m=cfg.max_depth_m,
-                        class_of_geom=class_of_geom, sky_class=scenes.SKY_CLASS,
-                        view_distance_m=cfg.view_distance_m, min_pixel_radius=cfg.min_pixel_radius) as renderer:
+    with camera_renderer(model, cfg, scene.weather) as renderer:
         attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
-                               config=cfg, model=model, renderer=renderer, scene=scene, fog=fog)
+                               config=cfg, model=model, renderer=renderer, scene=scene)
         with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
                           n_vehicle=cfg.n_vehicle, attrs=attrs) as writer:
             for step in range(cfg.n_vehicle):

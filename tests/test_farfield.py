@@ -1,0 +1,64 @@
+"""The far field: outside the town, the right classes, a pure function, and visible at 250-1000 m."""
+
+import numpy as np
+import pytest
+
+import scenes
+from scenes import SemanticClass
+from scenes.farfield import N_HILLS, N_SKYLINE, far_field
+from scenes.layout import AREAS
+from scenes.town import town_plan
+
+
+def _footprint(g) -> tuple[np.ndarray, np.ndarray]:
+    r = np.hypot(g.size[0], g.size[1])
+    return np.array(g.pos[:2]) - r, np.array(g.pos[:2]) + r
+
+
+@pytest.mark.parametrize("town", [1, 2, 3, 5])
+def test_outside_the_town_box_with_classes(town):
+    for area in AREAS[town]:
+        bbox = town_plan(town, area).bbox
+        geoms = far_field(town, area, 11)
+        assert len(geoms) == N_SKYLINE + N_HILLS
+        for g in geoms:
+            lo, hi = _footprint(g)
+            assert hi[0] < bbox[0] or lo[0] > bbox[2] or hi[1] < bbox[1] or lo[1] > bbox[3]
+        classes = [g.cls for g in geoms]
+        assert classes[:N_SKYLINE] == [SemanticClass.BUILDING] * N_SKYLINE
+        assert set(classes[N_SKYLINE:]) <= {SemanticClass.TERRAIN, SemanticClass.VEGETATION}
+
+
+def test_pure_function_of_inputs():
+    assert far_field(1, "main", 3) == far_field(1, "main", 3)
+    assert far_field(1, "main", 3) != far_field(1, "main", 4)
+
+
+def test_clear_frame_sees_depth_between_250_and_1000_m():
+    from eventsim.errors import GLUnavailableError
+    from eventsim.gl import check_gl
+
+    try:
+        check_gl()
+    except GLUnavailableError:
+        pytest.skip("no off-screen OpenGL")
+    import mujoco
+
+    from eventsim.render.renderer import CameraRenderer
+
+    cam = scenes.CameraConfig()
+    sc = scenes.build_scene(3, seed=1, camera=cam)  # clear noon, a long arterial
+    assert sc.weather["name"] == "clear_noon"
+    m = sc.compile()
+    d = mujoco.MjData(m)
+    drv = sc.make_driver(m, d, np.random.default_rng(1))
+    drv.reset()
+    for _ in range(3000):
+        drv.step()
+    with CameraRenderer(m, scenes.CAMERA_NAME, cam.width, cam.height, max_depth_m=1000.0,
+                        class_of_geom=m.geom_user[:, 0].astype(np.uint8), sky_class=scenes.SKY_CLASS,
+                        view_distance_m=None, min_pixel_radius=1.5, fog=False) as r:
+        _, depth, sem = r.labels(d)
+    ground = sem != scenes.SKY_CLASS
+    far = ground & (depth >= 250) & (depth < 1000)
+    assert far.sum() / ground.sum() > 0.005
