@@ -10,6 +10,8 @@ Per group (each town, then all), from :func:`eventsim.tools.stats.dataset_stats`
                   sequences of the road's rate over the mean of the building's, which weighs every
                   sequence alike (issue 12's figures match this way of counting);
   sky             the sky's events per pixel per second, pooled (mean over sequences in brackets);
+  steady sky      the same over the pixel-windows that are sky at both ends of their window, so
+                  without the events of edges sweeping across the sky (eventsim.tools.stats);
   far, clear      share of the non-sky pixels between 250 m and max depth, over the group's
                   clear-weather sequences ("-" if it has none).
 The targets (at 512x256; the road's is 0.4 at the quick profile's 160x80) are printed above the table.
@@ -53,6 +55,7 @@ def _rows(data: Path, stats: dict[str, Any]) -> list[str]:
         rows.append(f"| {data} | {name} | {g['sequences']} | {_fmt(_rate(g, 'road'))} | {_fmt(_rate(g, 'building'))} | "
                     f"{_fmt(g['road_to_building'], '.2f')} ({_fmt(mean_ratio, '.2f')}) | "
                     f"{_fmt(_rate(g, 'sky'))} ({_fmt(_mean([_rate(s, 'sky') for s in per_seq]))}) | "
+                    f"{_fmt(g['steady_sky_events_per_pixel_s'])} | "
                     f"{_fmt(None if far is None else 100 * far, '.2f')}{'' if far is None else '%'} |")
     return rows
 
@@ -70,8 +73,8 @@ def main() -> None:
     targets = ", ".join(f"{k} >= {v}" for k, v in ROAD_TO_BUILDING.items())
     print(f"targets: road/building {targets}; sky < {SKY_MAX} events per pixel per second; far, clear >= {100 * FAR_CLEAR_MIN:g}%")
     print("\n| dataset | group | sequences | road ev/px/s | building ev/px/s | road/building (mean over sequences) | "
-          "sky ev/px/s (mean) | non-sky 250 m-max, clear presets |")
-    print("|---|---|--:|--:|--:|--:|--:|--:|")
+          "sky ev/px/s (mean) | steady sky ev/px/s | non-sky 250 m-max, clear presets |")
+    print("|---|---|--:|--:|--:|--:|--:|--:|--:|")
     for data, stats in everything.items():
         print("\n".join(_rows(Path(data), stats)))
     if args.json:

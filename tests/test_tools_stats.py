@@ -178,3 +178,15 @@ def test_each_sequence_has_its_own_figures_and_groups_pool_them(tiny):
     assert list(stats["sequences"]) == ["town01/seq_0000", "town02/seq_0000"]
     assert stats["sequences"]["town01/seq_0000"]["classes"] == stats["groups"]["town01"]["classes"]
     assert stats["sequences"]["town02/seq_0000"]["presets"] == {"fog": 1}
+
+
+def test_steady_sky_counts_only_pixels_that_stay_sky_through_the_window(tmp_path):
+    # 1 x 3 pixels, labels at 0, 40, 80 ms: pixel 0 sky throughout; pixel 1 building then sky (an edge
+    # swept off it in window 2); pixel 2 road throughout
+    sem = np.array([[[SKY, BUILDING, ROAD]], [[SKY, BUILDING, ROAD]], [[SKY, SKY, ROAD]]])
+    events = _events([(10000, 0, 0), (50000, 0, 0), (50000, 1, 0), (60000, 1, 0), (70000, 2, 0)])
+    write_labelled(tmp_path / "D", 1, 0, sem, np.full(sem.shape, 5.0), events=events)
+    g = dataset_stats(find_sequences(tmp_path / "D"))["groups"]["all"]
+    # sky pixel-windows: (0, w1), (0, w2), (1, w2) with 1 + 1 + 2 events; steady: (0, w1), (0, w2) with 2
+    assert g["classes"]["sky"]["events_per_pixel_s"] == pytest.approx(4 / (3 * 0.04))
+    assert g["steady_sky_events_per_pixel_s"] == pytest.approx(2 / (2 * 0.04))

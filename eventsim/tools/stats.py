@@ -13,6 +13,11 @@ figure is over the counted label frames 1..N-1, each pixel of each counted frame
 - ``events_per_pixel_s``: events of the class / (pixels of the class x window length), summed
   over the windows; a pixel-window is one pixel of one counted label frame.
 - ``no_event_share``: the share of the class's pixel-windows in which that pixel has no event.
+- ``steady_sky_events_per_pixel_s``: the same rate over the pixel-windows that are sky at both
+  ends of the window (label N-1 and N). An edge that sweeps across the sky within a window fires
+  the pixels it crosses, and those labelled sky at t(N) count for the sky above; the steady sky
+  leaves them out, so it counts the events of the sky itself (aliasing, culling, the sky's own
+  rendering) rather than of the objects moving in front of it.
 - depth bins of the same pixels: [0, 10), [10, 30), [30, 100), [100, 250), [250, max_depth_m)
   metres, and ``sky`` (depth >= max_depth_m, which the renderer writes for sky and anything
   farther); as shares of all pixels and of the non-sky pixels.
@@ -67,6 +72,8 @@ class StatsCounts:
         window_us: window lengths seen (normally one value, the label period).
         seconds: duration covered by the counted windows.
         presets: sequences per weather preset name.
+        steady_sky_pixel_us, steady_sky_events: pixel-microseconds of the pixel-windows that are
+            sky at both ends of their window, and the events in them.
     """
 
     sequences: int = 0
@@ -82,10 +89,12 @@ class StatsCounts:
     window_us: set[int] = field(default_factory=set)
     seconds: float = 0.0
     presets: Counter = field(default_factory=Counter)
+    steady_sky_pixel_us: int = 0
+    steady_sky_events: int = 0
 
     def add(self, other: "StatsCounts") -> None:
         """Add ``other``'s counts to these."""
-        for name in ("sequences", "event_sequences", "events_outside", "seconds"):
+        for name in ("sequences", "event_sequences", "events_outside", "seconds", "steady_sky_pixel_us", "steady_sky_events"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         for name in ("label_pixels", "depth_pixels", "depth_pixels_clear", "event_pixels", "pixel_us", "events", "silent"):
             getattr(self, name).__iadd__(getattr(other, name))
@@ -100,12 +109,15 @@ def _depth_bins(depth_m: np.ndarray, max_depth_m: float) -> np.ndarray:
     return np.bincount(idx.ravel(), minlength=len(DEPTH_BINS))
 
 
-def _window_counts(counts: StatsCounts, semantic: np.ndarray, pix: np.ndarray) -> None:
-    """Add one window: ``semantic`` (H * W,) the window's label, ``pix`` the flat pixel index of each of its events."""
+def _window_counts(counts: StatsCounts, semantic: np.ndarray, before: np.ndarray, pix: np.ndarray, window_us: int) -> None:
+    """Add one window: ``semantic`` (H * W,) its label, ``before`` the previous label, ``pix`` the flat pixel index of each event."""
     counts.events += np.bincount(semantic[pix], minlength=_N_IDS)
     fired = np.zeros(semantic.size, bool)
     fired[pix] = True
     counts.silent += np.bincount(semantic[~fired], minlength=_N_IDS)
+    steady = (semantic == SemanticClass.SKY) & (before == SemanticClass.SKY)
+    counts.steady_sky_pixel_us += int(steady.sum()) * int(window_us)
+    counts.steady_sky_events += int(steady[pix].sum())
 
 
 def sequence_counts(ref: SequenceRef) -> StatsCounts:
@@ -128,7 +140,8 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
             n0, n1 = max(chunk, 1), min(chunk + _LABELS_PER_READ, len(label_t))
             if n0 >= n1:
                 continue
-            sem = np.asarray(semantic[n0:n1])
+            with_before = np.asarray(semantic[n0 - 1 : n1])
+            sem = with_before[1:]
             bins = _depth_bins(np.asarray(depth[n0:n1]), max_depth_m)
             counts.depth_pixels += bins
             if clear:
@@ -151,7 +164,7 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
             pix = ev["y"].astype(np.int64) * width + ev["x"]
             start = 0
             for k, end in enumerate(ends):
-                _window_counts(counts, sem[k].ravel(), pix[start:end])
+                _window_counts(counts, sem[k].ravel(), with_before[k].ravel(), pix[start:end], int(windows[k]))
                 start = end
             attributed += len(pix)
         if reader is not None:
@@ -208,6 +221,7 @@ def _summary(counts: StatsCounts) -> dict[str, Any]:
         "events_outside": counts.events_outside,
         "events_per_pixel_s": _finite(_share(total_events * 1e6, counts.pixel_us.sum())),
         "road_to_building": _finite(road / building) if np.isfinite(road) and building > 0 else None,
+        "steady_sky_events_per_pixel_s": _finite(_share(counts.steady_sky_events * 1e6, counts.steady_sky_pixel_us)),
         "classes": classes,
         "depth_share": dict(zip(DEPTH_BINS, map(_finite, _share(depth, depth.sum())))),
         "depth_share_non_sky": dict(zip(DEPTH_BINS[:-1], map(_finite, _share(depth[:-1], depth.sum() - sky)))),
@@ -254,7 +268,8 @@ def _class_table(name: str, g: dict[str, Any], min_share: float) -> list[str]:
     window = "/".join(f"{w:g}" for w in g["window_ms"]) or "-"
     lines = [
         f"{name}: {g['sequences']} sequence(s) ({g['sequences_with_events']} with events), {g['seconds']:.1f} s, "
-        f"{_num(g['events_per_pixel_s'])} events per pixel per second, road/building {_num(g['road_to_building'])}; presets: {presets}",
+        f"{_num(g['events_per_pixel_s'])} events per pixel per second, road/building {_num(g['road_to_building'])}, "
+        f"steady sky {_num(g['steady_sky_events_per_pixel_s'])}; presets: {presets}",
         "",
         f"| class | pixels | events | events/pixel/s | pixels with no event in {window} ms |",
         "|---|--:|--:|--:|--:|",
