@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from conftest import needs_gl
 
 import scenes
 from scenes import SemanticClass
@@ -34,20 +35,15 @@ def test_pure_function_of_inputs():
     assert far_field(1, "main", 3) != far_field(1, "main", 4)
 
 
+@needs_gl
 def test_clear_frame_sees_depth_between_250_and_1000_m():
-    from eventsim.errors import GLUnavailableError
-    from eventsim.gl import check_gl
-
-    try:
-        check_gl()
-    except GLUnavailableError:
-        pytest.skip("no off-screen OpenGL")
     import mujoco
 
-    from eventsim.render.renderer import CameraRenderer
+    from eventsim.render.config import RenderConfig
+    from eventsim.render.sequence import camera_renderer
 
-    cam = scenes.CameraConfig()
-    sc = scenes.build_scene(3, seed=1, camera=cam)  # clear noon, a long arterial
+    config = RenderConfig(width=256, height=128)  # the default level of detail and fog rule
+    sc = scenes.build_scene(3, seed=1, camera=config.camera())  # clear noon, a long arterial
     assert sc.weather["name"] == "clear_noon"
     m = sc.compile()
     d = mujoco.MjData(m)
@@ -55,9 +51,7 @@ def test_clear_frame_sees_depth_between_250_and_1000_m():
     drv.reset()
     for _ in range(3000):
         drv.step()
-    with CameraRenderer(m, scenes.CAMERA_NAME, cam.width, cam.height, max_depth_m=1000.0,
-                        class_of_geom=m.geom_user[:, 0].astype(np.uint8), sky_class=scenes.SKY_CLASS,
-                        view_distance_m=None, min_pixel_radius=1.5, fog=False) as r:
+    with camera_renderer(m, config, sc.weather) as r:
         _, depth, sem = r.labels(d)
     ground = sem != scenes.SKY_CLASS
     far = ground & (depth >= 250) & (depth < 1000)

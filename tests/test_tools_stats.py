@@ -10,7 +10,7 @@ from eventsim.formats.events_h5 import write_events
 from eventsim.formats.manifest import load_manifest, record_file, save_manifest, sequence_key
 from eventsim.formats.render_zarr import VEHICLE_FIELDS, RenderWriter
 from eventsim.tools.dataset import find_sequences
-from eventsim.tools.stats import DEPTH_BINS, DEPTH_EDGES_M, dataset_stats, sequence_counts
+from eventsim.tools.stats import DEPTH_BINS, DEPTH_EDGES_M, STEADY_SKY_MARGIN_PX, dataset_stats, sequence_counts
 from scenes import CLASSES, town_split
 from test_tools_common import run_cli
 
@@ -180,13 +180,33 @@ def test_each_sequence_has_its_own_figures_and_groups_pool_them(tiny):
     assert stats["sequences"]["town02/seq_0000"]["presets"] == {"fog": 1}
 
 
-def test_steady_sky_counts_only_pixels_that_stay_sky_through_the_window(tmp_path):
-    # 1 x 3 pixels, labels at 0, 40, 80 ms: pixel 0 sky throughout; pixel 1 building then sky (an edge
-    # swept off it in window 2); pixel 2 road throughout
-    sem = np.array([[[SKY, BUILDING, ROAD]], [[SKY, BUILDING, ROAD]], [[SKY, SKY, ROAD]]])
-    events = _events([(10000, 0, 0), (50000, 0, 0), (50000, 1, 0), (60000, 1, 0), (70000, 2, 0)])
+def _open_sky_reference(sem, margin):
+    """Plain loops: sky pixels whose every neighbour within ``margin`` (chessboard; outside the image counts as sky) is sky."""
+    h, w = sem.shape
+    out = np.zeros((h, w), bool)
+    for y in range(h):
+        for x in range(w):
+            out[y, x] = all(sem[j, i] == SKY for j in range(max(0, y - margin), min(h, y + margin + 1))
+                            for i in range(max(0, x - margin), min(w, x + margin + 1)))
+    return out
+
+
+def test_steady_sky_counts_only_open_sky_through_the_window(tmp_path):
+    # 6 x 10 pixels, labels at 0, 40, 80 ms: a building block in the lower left that shrinks in
+    # window 2 (an edge swept off the pixels of column 3), sky elsewhere
+    sem = np.full((3, 6, 10), SKY)
+    sem[:2, 3:, :4] = BUILDING
+    sem[2, 3:, :3] = BUILDING
+    events = _events([(10000, 9, 0), (10000, 6, 2), (50000, 3, 3), (50000, 9, 5), (60000, 5, 1), (70000, 0, 5)])
     write_labelled(tmp_path / "D", 1, 0, sem, np.full(sem.shape, 5.0), events=events)
     g = dataset_stats(find_sequences(tmp_path / "D"))["groups"]["all"]
-    # sky pixel-windows: (0, w1), (0, w2), (1, w2) with 1 + 1 + 2 events; steady: (0, w1), (0, w2) with 2
-    assert g["classes"]["sky"]["events_per_pixel_s"] == pytest.approx(4 / (3 * 0.04))
-    assert g["steady_sky_events_per_pixel_s"] == pytest.approx(2 / (2 * 0.04))
+    windows = [(sem[0], sem[1], events["t"] <= 40000), (sem[1], sem[2], events["t"] > 40000)]
+    steady_px = steady_ev = 0
+    for before, after, in_window in windows:
+        steady = _open_sky_reference(before, STEADY_SKY_MARGIN_PX) & _open_sky_reference(after, STEADY_SKY_MARGIN_PX)
+        steady_px += steady.sum()
+        steady_ev += steady[events["y"][in_window], events["x"][in_window]].sum()
+    assert 0 < steady_ev < 6 and steady_px < (sem[1:] == SKY).sum()  # the case tells the two apart
+    assert g["steady_sky_events_per_pixel_s"] == pytest.approx(steady_ev / (steady_px * 0.04))
+    sky_events = sum(int(after[events["y"][w], events["x"][w]].__eq__(SKY).sum()) for _, after, w in windows)
+    assert g["classes"]["sky"]["events_per_pixel_s"] == pytest.approx(sky_events / ((sem[1:] == SKY).sum() * 0.04))

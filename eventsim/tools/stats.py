@@ -13,10 +13,12 @@ figure is over the counted label frames 1..N-1, each pixel of each counted frame
 - ``events_per_pixel_s``: events of the class / (pixels of the class x window length), summed
   over the windows; a pixel-window is one pixel of one counted label frame.
 - ``no_event_share``: the share of the class's pixel-windows in which that pixel has no event.
-- ``steady_sky_events_per_pixel_s``: the same rate over the pixel-windows that are sky at both
-  ends of the window (label N-1 and N). An edge that sweeps across the sky within a window fires
-  the pixels it crosses, and those labelled sky at t(N) count for the sky above; the steady sky
-  leaves them out, so it counts the events of the sky itself (aliasing, culling, the sky's own
+- ``steady_sky_events_per_pixel_s``: the same rate over the pixel-windows that are sky, and at
+  least ``STEADY_SKY_MARGIN_PX`` pixels from anything that is not, at both ends of the window
+  (label N-1 and N). An edge that sweeps across the sky within a window fires the pixels it
+  crosses, and those labelled sky at t(N) count for the sky above; an anti-aliased edge also
+  changes the pixels its footprint overlaps though their centres see sky. The steady sky leaves
+  both out, so it counts the events of the sky itself (aliasing, popping geoms, the sky's own
   rendering) rather than of the objects moving in front of it.
 - depth bins of the same pixels: [0, 10), [10, 30), [30, 100), [100, 250), [250, max_depth_m)
   metres, and ``sky`` (depth >= max_depth_m, which the renderer writes for sky and anything
@@ -31,6 +33,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 
 from eventsim.formats.events_h5 import EventsReader
@@ -38,13 +41,16 @@ from eventsim.formats.render_zarr import open_render
 from eventsim.tools.dataset import SequenceRef
 from scenes import CLASSES, SemanticClass
 
-__all__ = ["DEPTH_EDGES_M", "DEPTH_BINS", "StatsCounts", "sequence_counts", "dataset_stats", "format_stats"]
+__all__ = ["DEPTH_EDGES_M", "DEPTH_BINS", "STEADY_SKY_MARGIN_PX", "StatsCounts", "sequence_counts", "dataset_stats", "format_stats"]
 
 # Upper edges of the depth bins below max_depth_m; the last bin runs to max_depth_m, then sky.
 DEPTH_EDGES_M = (10.0, 30.0, 100.0, 250.0)
 DEPTH_BINS = ("0-10", "10-30", "30-100", "100-250", "250-max", "sky")
 _N_IDS = 256  # semantic ids are uint8
 _LABELS_PER_READ = 5  # one zarr chunk of the label arrays (docs/FORMAT.md)
+# The steady sky keeps this far from other classes: past a 2x2-supersampled pixel's footprint
+# (half a pixel) and a sub-pixel edge motion.
+STEADY_SKY_MARGIN_PX = 2
 # Presets whose name starts so are the clear ones (scenes/weather.py): the far-field share is also
 # given over them alone, where no fog hides the distance.
 _CLEAR_PREFIX = "clear"
@@ -73,7 +79,7 @@ class StatsCounts:
         seconds: duration covered by the counted windows.
         presets: sequences per weather preset name.
         steady_sky_pixel_us, steady_sky_events: pixel-microseconds of the pixel-windows that are
-            sky at both ends of their window, and the events in them.
+            open sky (module docstring) at both ends of their window, and the events in them.
     """
 
     sequences: int = 0
@@ -109,13 +115,22 @@ def _depth_bins(depth_m: np.ndarray, max_depth_m: float) -> np.ndarray:
     return np.bincount(idx.ravel(), minlength=len(DEPTH_BINS))
 
 
+def _open_sky(semantic: np.ndarray) -> np.ndarray:
+    """(H, W) bool: sky pixels at least STEADY_SKY_MARGIN_PX (chessboard distance) from any other class."""
+    k = 2 * STEADY_SKY_MARGIN_PX + 1
+    sky = (semantic == SemanticClass.SKY).astype(np.uint8)
+    # the image border is not an edge: pad with sky
+    return cv2.erode(sky, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
+
+
 def _window_counts(counts: StatsCounts, semantic: np.ndarray, before: np.ndarray, pix: np.ndarray, window_us: int) -> None:
-    """Add one window: ``semantic`` (H * W,) its label, ``before`` the previous label, ``pix`` the flat pixel index of each event."""
-    counts.events += np.bincount(semantic[pix], minlength=_N_IDS)
-    fired = np.zeros(semantic.size, bool)
+    """Add one window: ``semantic`` (H, W) its label, ``before`` the previous label, ``pix`` the flat pixel index of each event."""
+    flat = semantic.ravel()
+    counts.events += np.bincount(flat[pix], minlength=_N_IDS)
+    fired = np.zeros(flat.size, bool)
     fired[pix] = True
-    counts.silent += np.bincount(semantic[~fired], minlength=_N_IDS)
-    steady = (semantic == SemanticClass.SKY) & (before == SemanticClass.SKY)
+    counts.silent += np.bincount(flat[~fired], minlength=_N_IDS)
+    steady = (_open_sky(semantic) & _open_sky(before)).ravel()
     counts.steady_sky_pixel_us += int(steady.sum()) * int(window_us)
     counts.steady_sky_events += int(steady[pix].sum())
 
@@ -164,7 +179,7 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
             pix = ev["y"].astype(np.int64) * width + ev["x"]
             start = 0
             for k, end in enumerate(ends):
-                _window_counts(counts, sem[k].ravel(), with_before[k].ravel(), pix[start:end], int(windows[k]))
+                _window_counts(counts, sem[k], with_before[k], pix[start:end], int(windows[k]))
                 start = end
             attributed += len(pix)
         if reader is not None:
