@@ -17,8 +17,9 @@ The names below load their module (and torch) on first use, so that ``import ram
 and ``benchmark run --help`` stay fast.
 """
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from scenes.lazy import lazy_members
 
 if TYPE_CHECKING:
     from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
@@ -49,13 +50,4 @@ _MODULE_OF = {name: module for module, names in _LAZY.items() for name in names}
 __all__ = [name for names in _LAZY.values() for name in names]
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _MODULE_OF:
-        raise AttributeError(f"module 'ramnet' has no attribute {name!r}")
-    value = getattr(import_module(_MODULE_OF[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_MODULE_OF))
+__getattr__, __dir__ = lazy_members(__name__, globals(), _MODULE_OF)

@@ -37,13 +37,13 @@ Modules
 ``errors`` what scenes raises. This package imports nothing from the stages that use it.
 """
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from scenes.camera import CAMERA_NAME, CameraConfig
 from scenes.classes import CLASSES, SKY_CLASS, SemanticClass
 from scenes.config import SPLITS, TOWN_STYLES, TOWNS, split_area, town_split
 from scenes.errors import SceneConfigError, SceneError, ScenesError
+from scenes.lazy import lazy_members
 
 if TYPE_CHECKING:
     from scenes.builder import Scene, build_scene
@@ -57,13 +57,4 @@ __all__ = ["TOWNS", "CLASSES", "SKY_CLASS", "SemanticClass", "TOWN_STYLES", "SPL
 _LAZY = {"Scene": "scenes.builder", "build_scene": "scenes.builder", "Driver": "scenes.driver"}
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module 'scenes' has no attribute {name!r}")
-    value = getattr(import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_members(__name__, globals(), _LAZY)

@@ -103,6 +103,28 @@ def test_the_command_lines_start_without_torch():
     assert result.stdout.strip() == "True"
 
 
+@pytest.mark.parametrize("argv", [["--help"], ["convert", "--help"], ["render", "--help"], ["info", "--help"]])
+def test_eventsim_help_loads_no_heavy_library(argv):
+    """`eventsim ... --help` needs click only: numba, zarr, h5py, torch, mujoco and OpenCV load when a command runs."""
+    heavy = ["numba", "zarr", "h5py", "torch", "mujoco", "cv2"]
+    code = (
+        "import sys\n"
+        "from eventsim.cli import main\n"
+        f"sys.argv = ['eventsim', *{argv!r}]\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 0, exc.code\n"
+        f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({heavy!r})))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "[]", result.stdout
+    lazy = "import eventsim.convert, eventsim.render, eventsim.tools; print(eventsim.convert.convert_sequence.__module__, eventsim.tools.find_sequences.__module__)"
+    result = subprocess.run([sys.executable, "-c", lazy], capture_output=True, text=True)
+    assert result.stdout.split() == ["eventsim.convert.sequence", "eventsim.tools.dataset"], result.stderr
+
+
 def test_the_registry_serves_exactly_the_listed_names():
     from ramnet.names import MODEL_NAMES
     from ramnet.registry import MODELS

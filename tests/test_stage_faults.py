@@ -310,21 +310,22 @@ def test_debug_shows_the_traceback(tmp_path):
 def test_an_os_error_is_one_line_naming_the_file(monkeypatch, tmp_path, errno_name, words):
     import errno
 
-    import eventsim.convert.command
+    import eventsim.convert.dataset
 
     def fail(*args, **kwargs):
         code = getattr(errno, errno_name)
         raise OSError(code, os.strerror(code), str(tmp_path / "x.h5"))
 
-    monkeypatch.setattr(eventsim.convert.command, "convert_dataset", fail)
+    # the command imports the stage when it runs
+    monkeypatch.setattr(eventsim.convert.dataset, "convert_dataset", fail)
     status, output = run_cli("convert", tmp_path)
     assert status == 2 and output.startswith(f"error: {tmp_path / 'x.h5'}: {words}") and output.count("\n") == 1
 
 
 def test_a_bug_is_one_line_that_says_so(monkeypatch, tmp_path):
-    import eventsim.convert.command
+    import eventsim.convert.dataset
 
-    monkeypatch.setattr(eventsim.convert.command, "convert_dataset", lambda *a, **k: {}["missing"])
+    monkeypatch.setattr(eventsim.convert.dataset, "convert_dataset", lambda *a, **k: {}["missing"])
     status, output = run_cli("convert", tmp_path)
     assert status == 1
     assert output == ("error: internal error (KeyError: 'missing'); this is a bug in eventsim: rerun with "

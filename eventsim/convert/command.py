@@ -5,8 +5,6 @@ from pathlib import Path
 import click
 
 from eventsim.convert.config import INTENSITY_ENCODINGS, ConvertConfig
-from eventsim.convert.dataset import convert_dataset
-from eventsim.formats.events_h5 import EVENTS_NAME
 
 __all__ = ["convert"]
 
@@ -51,6 +49,10 @@ def convert(
     ray_address: str | None,
 ) -> None:
     """Convert every sequence of DATA that has a render.zarr and no up-to-date events.h5."""
+    # here: `eventsim convert --help` loads no numba, zarr or h5py
+    from eventsim.convert.dataset import convert_dataset
+    from eventsim.formats.events_h5 import EVENTS_NAME
+
     config = ConvertConfig(
         threshold_range=tuple(threshold_range),
         separate_polarities=separate_polarities,

@@ -5,7 +5,6 @@ from pathlib import Path
 import click
 
 from eventsim.render.config import RenderConfig
-from eventsim.render.dataset import render_dataset
 
 __all__ = ["render"]
 
@@ -40,6 +39,8 @@ def render(town: int, sequences: int, first: int, seconds: float, lead_in: float
            hfov: float, rate: int, label_rate: int, view_distance: float, supersample: int, shadows: bool, workers: int,
            overwrite: bool, ray_address: str | None) -> None:
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
+    from eventsim.render.dataset import render_dataset  # here: `eventsim --help` loads no zarr
+
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
                           label_rate_hz=label_rate, view_distance_m=view_distance or None, supersample=supersample,
