@@ -22,7 +22,8 @@ ANY_NUMBER = st.one_of(ANY_FLOAT, ANY_INT)
 
 RENDER_FIELDS = {"seconds": ANY_NUMBER, "lead_in_s": ANY_NUMBER, "width": ANY_NUMBER, "height": ANY_NUMBER,
                  "hfov_deg": ANY_NUMBER, "rate_hz": ANY_NUMBER, "label_rate_hz": ANY_NUMBER, "physics_rate_hz": ANY_NUMBER,
-                 "max_depth_m": ANY_NUMBER, "view_distance_m": st.one_of(st.none(), ANY_NUMBER), "min_pixel_radius": ANY_NUMBER}
+                 "max_depth_m": ANY_NUMBER, "view_distance_m": st.one_of(st.none(), ANY_NUMBER), "min_pixel_radius": ANY_NUMBER,
+                 "far_pixel_radius": ANY_NUMBER, "supersample": ANY_NUMBER, "shadows": st.one_of(st.booleans(), ANY_NUMBER)}
 CONVERT_FIELDS = {"threshold_range": st.tuples(ANY_NUMBER, ANY_NUMBER), "refractory_us": ANY_NUMBER, "log_eps": ANY_NUMBER,
                   "threshold_sigma": ANY_NUMBER, "shot_noise_rate_hz": ANY_NUMBER, "leak_rate_hz": ANY_NUMBER,
                   "hot_pixel_fraction": ANY_NUMBER, "hot_pixel_rate_hz": ANY_NUMBER, "frames_per_chunk": ANY_NUMBER}

@@ -37,7 +37,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from eventsim.errors import ConfigError
+from eventsim.errors import ConfigError, check_number
 from eventsim.render.config import MAX_SUPERSAMPLE
 
 __all__ = ["CameraRenderer", "Intrinsics", "intrinsics_of", "gray_of_rgb", "box_mean"]
@@ -137,8 +137,7 @@ class CameraRenderer:
     ):
         self._gl = None
         self._context = None
-        if not (isinstance(supersample, int) and 1 <= supersample <= MAX_SUPERSAMPLE):
-            raise ConfigError(f"supersample must be a whole number in [1, {MAX_SUPERSAMPLE}], got {supersample!r}")
+        supersample = check_number("supersample", supersample, 1, MAX_SUPERSAMPLE, integer=True)
         # The buffer is the renderer's business: the context allocates it from these at creation.
         glob = model.vis.global_
         glob.offwidth = max(glob.offwidth, width * supersample)
@@ -237,12 +236,10 @@ class CameraRenderer:
         """
         self._update(data)
         rgb = self._lit_rgb()
-        if self._ss == 1 and not self._shadows:
-            # The lit pass at the output size already holds the depth buffer.
-            mujoco.mjr_readPixels(None, self._depth, self._rect, self._context)
-        else:
+        if self._ss > 1 or self._shadows:
+            # Otherwise the lit pass was drawn at the output size and its depth buffer is the depth.
             self._render(self._rect, shadows=False)
-            mujoco.mjr_readPixels(None, self._depth, self._rect, self._context)
+        mujoco.mjr_readPixels(None, self._depth, self._rect, self._context)
         depth = self._metric_depth(self._depth[::-1])
         geom = self._segment()
         semantic = self._class_lut[geom]

@@ -123,14 +123,13 @@ def _open_sky(semantic: np.ndarray) -> np.ndarray:
     return cv2.erode(sky, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=1).astype(bool)
 
 
-def _window_counts(counts: StatsCounts, semantic: np.ndarray, before: np.ndarray, pix: np.ndarray, window_us: int) -> None:
-    """Add one window: ``semantic`` (H, W) its label, ``before`` the previous label, ``pix`` the flat pixel index of each event."""
-    flat = semantic.ravel()
+def _window_counts(counts: StatsCounts, semantic: np.ndarray, steady: np.ndarray, pix: np.ndarray, window_us: int) -> None:
+    """Add one window: ``semantic`` (H, W) its label, ``steady`` (H, W) its steady open sky, ``pix`` the flat pixel index of each event."""
+    flat, steady = semantic.ravel(), steady.ravel()
     counts.events += np.bincount(flat[pix], minlength=_N_IDS)
     fired = np.zeros(flat.size, bool)
     fired[pix] = True
     counts.silent += np.bincount(flat[~fired], minlength=_N_IDS)
-    steady = (_open_sky(semantic) & _open_sky(before)).ravel()
     counts.steady_sky_pixel_us += int(steady.sum()) * int(window_us)
     counts.steady_sky_events += int(steady[pix].sum())
 
@@ -151,12 +150,15 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
     reader = EventsReader(ref.events_path) if ref.events_path.exists() else None
     try:
         attributed = 0
+        open_before = None  # the open sky of the label before the current window
         for chunk in range(0, len(label_t), _LABELS_PER_READ):
             n0, n1 = max(chunk, 1), min(chunk + _LABELS_PER_READ, len(label_t))
+            sem = np.asarray(semantic[chunk:n1])  # chunk by chunk: each zarr chunk is decoded once
+            open_sky = [_open_sky(s) for s in sem]
+            if chunk == 0:  # label 0 stands for no window: it is only the first window's "before"
+                open_before, sem, open_sky = open_sky[0], sem[1:], open_sky[1:]
             if n0 >= n1:
                 continue
-            with_before = np.asarray(semantic[n0 - 1 : n1])
-            sem = with_before[1:]
             bins = _depth_bins(np.asarray(depth[n0:n1]), max_depth_m)
             counts.depth_pixels += bins
             if clear:
@@ -179,7 +181,8 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
             pix = ev["y"].astype(np.int64) * width + ev["x"]
             start = 0
             for k, end in enumerate(ends):
-                _window_counts(counts, sem[k], with_before[k], pix[start:end], int(windows[k]))
+                _window_counts(counts, sem[k], open_before & open_sky[k], pix[start:end], int(windows[k]))
+                open_before = open_sky[k]
                 start = end
             attributed += len(pix)
         if reader is not None:
