@@ -2,7 +2,7 @@
 
 Four towns mirror EventScape's use of CARLA (towns 1-3 train, town 5 validation and test). Each map
 is fixed by a constant per-town map seed, as CARLA's maps are; a sequence's seed draws the weather,
-the ego route and its speeds and stops, traffic, pedestrians and which parking slots hold cars.
+the ego route and its speeds, traffic, the traffic lights' cycles, pedestrians and which parking slots hold cars.
 
 Town styles
 -----------
@@ -33,7 +33,9 @@ Modules
 ``config`` the towns, their styles, splits and populations; ``classes`` the CARLA class ids;
 ``camera`` the ego camera's configuration and name; ``builder`` a sequence's world (``build_scene``);
 ``layout`` road networks; ``town`` the static geoms of a map; ``textures`` their images;
-``weather`` lighting presets; ``vehicle`` the ego car; ``driver`` its controller and the traffic;
+``weather`` lighting presets; ``vehicle`` the ego car; ``actors`` the footprints and views of what moves;
+``signals`` the traffic lights' cycles; ``traffic`` routes and the rules every car obeys; ``pedestrians``
+the sidewalk network and its walkers; ``driver`` the ego controller and the clock that runs them all;
 ``errors`` what scenes raises. This package imports nothing from the stages that use it.
 """
 

@@ -3,8 +3,9 @@
 Geoms are added in a fixed order (ground, the town's static plan, the far field, the lamps' light
 pools when lit, parked cars, traffic bodies, pedestrian bodies, the ego car with its headlights and
 the sun's anchor) and every random draw comes from its own stream of the sequence seed (weather,
-route, traffic, pedestrians, parked cars; the far field seeds its own from the same inputs), so a
-world is a pure function of (town, split, seed, camera).
+route, traffic, pedestrians, parked cars, textures, light cycles; the far field seeds its own from
+the same inputs), so a world is a pure function of (town, split, seed, camera). Tagged plan geoms
+(traffic-light lamps, stop signs, crossings) are named by their tags, so the driver finds them.
 """
 
 import math
@@ -15,12 +16,15 @@ import numpy as np
 
 from scenes.camera import CAMERA_NAME, CameraConfig
 from scenes.classes import CLASSES, SemanticClass
-from scenes.config import FIRST_STOP_AFTER_M, N_PEDS, N_TRAFFIC, PARKED_FRACTION, TOWN_STYLES, split_area
-from scenes.driver import Driver, DriverPlan, Route, make_route, speed_profile
+from scenes.config import N_PEDS, N_TRAFFIC, PARKED_FRACTION, TOWN_STYLES, split_area
+from scenes.driver import EGO_START_M, Driver, DriverPlan
 from scenes.farfield import far_field
 from scenes.layout import AREAS, MAP_SEEDS, Layout, town_layout
+from scenes.pedestrians import add_pedestrian_bodies, plan_pedestrians
+from scenes.signals import draw_signals
 from scenes.textures import finish, pick_variant, png
 from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, car_geoms, material_spec, parked_cars, town_plan
+from scenes.traffic import DS, LINE_BEFORE_M, Route, make_route
 from scenes.vehicle import EGO_BODY, add_ego_car
 from scenes.weather import draw_weather
 
@@ -114,12 +118,15 @@ _FLAT = frozenset({SemanticClass.ROAD, SemanticClass.ROADLINE, SemanticClass.SID
                    SemanticClass.WATER})
 
 
-def _add(body: mujoco.MjsBody, g: G, mats: _Materials, pos: list | None = None, castshadow: bool | None = None) -> None:
-    """Add a visual-only geom (no contact) with its class in the user data; flat classes cast no shadow
-    unless ``castshadow`` says otherwise. The street-lamp head takes the builder's own lamp material."""
-    material = LAMP_MATERIAL if g.mat == LAMP else mats(g.mat)
+def _add(body: mujoco.MjsBody, g: G, mats: _Materials | None, pos: list | None = None, castshadow: bool | None = None) -> None:
+    """Add a visual-only geom (no contact) with its class in the user data, named by its tag if it has one
+    (the driver finds lamps by name); flat classes cast no shadow unless ``castshadow`` says otherwise. The
+    street-lamp head takes the builder's own lamp material; without ``mats`` (a physics-only world) none."""
+    material = "" if mats is None else LAMP_MATERIAL if g.mat == LAMP else mats(g.mat)
     geom = body.add_geom(type=_KIND[g.kind], size=list(g.size), pos=list(pos if pos is not None else g.pos),
                          quat=_quat(g.yaw, g.roll), material=material, rgba=list(g.rgba), contype=0, conaffinity=0)
+    if g.tag:
+        geom.name = g.tag
     geom.castshadow = (g.cls not in _FLAT) if castshadow is None else castshadow
     geom.userdata = [g.cls]
 
@@ -174,56 +181,35 @@ def _add_sun(spec: mujoco.MjSpec, w: dict) -> None:
 
 # --- what moves: the ego route, traffic, pedestrians ---------------------------------------------------
 
-def _ego_plan(L: Layout, rng: np.random.Generator) -> tuple[Route, np.ndarray, list[float], list[float]]:
-    """The ego route, its speed profile, and where (arc length) and how long (s) it stops."""
-    ego, _ = make_route(L, rng, 4000.0, first_turns=1)
-    n_legs = len(ego.node_s) + 1
-    cruise = rng.uniform(5.0, 15.0, n_legs)
-    profile = speed_profile(ego, cruise)
-    stops, dwell = [], []
-    for s in ego.node_s:
-        first = not stops and s > FIRST_STOP_AFTER_M
-        if first or (stops and rng.random() < 0.3):
-            stops.append(s - 1.0)
-            dwell.append(rng.uniform(1.5, 4.0))
-    return ego, profile, stops, dwell
+# Traffic cars start at least this far from the ego car and from each other, and clear of their first stop line.
+TRAFFIC_CLEAR_EGO_M = 40.0
+TRAFFIC_CLEAR_M = 15.0
+ROUTE_EGO_M = 4000.0
+ROUTE_TRAFFIC_M = 600.0  # extended on demand (scenes.traffic)
 
 
-def _traffic(L: Layout, rng: np.random.Generator, start: np.ndarray) -> list[tuple[Route, np.ndarray, float]]:
-    """Routes of the other cars, starting clear of the ego car's start and of each other."""
-    traffic: list[tuple[Route, np.ndarray, float]] = []
-    tries = 0
-    while len(traffic) < N_TRAFFIC[L.town] and tries < 200:
-        tries += 1
-        route, _ = make_route(L, rng, 1500.0)
-        if np.linalg.norm(route.xy[0] - start) < 40.0 or any(np.linalg.norm(route.xy[0] - t[0].xy[0]) < 15.0 for t in traffic):
+def _traffic(L: Layout, rng: np.random.Generator, ego_start: np.ndarray) -> tuple[list[Route], np.ndarray]:
+    """Routes of the other cars and where on them each starts: inside its first lane, past the crossing at the
+    lane's start, before its first stop line, clear of the ego car's start and of each other."""
+    routes, s0 = [], []
+    for _ in range(200):
+        if len(routes) == N_TRAFFIC[L.town]:
+            break
+        route = make_route(L, rng, ROUTE_TRAFFIC_M)
+        first_end = route.node_s[0] - LINE_BEFORE_M - 3.0 if len(route.node_s) else route.length - 3.0
+        s = rng.uniform(EGO_START_M, max(EGO_START_M, first_end))
+        p = route.xy[int(s / DS)]
+        if np.linalg.norm(p - ego_start) < TRAFFIC_CLEAR_EGO_M or any(
+                np.linalg.norm(p - r.xy[int(q / DS)]) < TRAFFIC_CLEAR_M for r, q in zip(routes, s0)):
             continue
-        prof = speed_profile(route, rng.uniform(6.0, 11.0, len(route.node_s) + 1), v_max=11.0)
-        traffic.append((route, prof, 0.0))
-    return traffic
+        routes.append(route)
+        s0.append(s)
+    return routes, np.asarray(s0, float)
 
 
-def _pedestrians(town: int, plan: Plan, rng: np.random.Generator) -> np.ndarray:
-    """(P, 7) walks along the sidewalks: x0, y0, x1, y1, speed, phase, lateral offset."""
-    peds = []
-    sw = plan.sidewalks
-    for _ in range(N_PEDS[town]):
-        a, b = sw[int(rng.integers(len(sw)))]
-        seg = np.linalg.norm(b - a)
-        f0 = rng.uniform(0, max(0.0, 1 - 40 / max(seg, 1e-6)))
-        f1 = min(1.0, f0 + rng.uniform(15, 40) / max(seg, 1e-6))
-        p0, p1 = a + f0 * (b - a), a + f1 * (b - a)
-        peds.append([*p0, *p1, rng.uniform(0.9, 1.6), rng.uniform(0, 2), rng.uniform(-0.6, 0.6)])
-    return np.asarray(peds, float).reshape(-1, 7)
-
-
-def _driver_plan(L: Layout, plan: Plan, rng_route: np.random.Generator, rng_traffic: np.random.Generator,
-                 rng_peds: np.random.Generator) -> DriverPlan:
-    """Everything the driver moves; each part draws from its own stream, so adding to one keeps the others."""
-    ego, profile, stops, dwell = _ego_plan(L, rng_route)
-    traffic = _traffic(L, rng_traffic, ego.xy[0])
-    peds = _pedestrians(L.town, plan, rng_peds)
-    return DriverPlan(ego, profile, np.asarray(stops), np.asarray(dwell), traffic, peds)
+def _stop_signs(plan: Plan) -> frozenset:
+    """(node, road) of every approach with a stop sign (the plan's stop/{node}/{road} tags)."""
+    return frozenset((int(n), int(r)) for _, n, r in (g.tag.split("/") for g in plan.geoms if g.tag.startswith("stop/")))
 
 
 # --- the world ------------------------------------------------------------------------------------------
@@ -240,27 +226,33 @@ def _new_spec(town: int, area: str, camera: CameraConfig, weather: dict) -> mujo
     return spec
 
 
-def _add_ground(spec: mujoco.MjSpec, L: Layout, mats: _Materials) -> None:
+def _add_ground(spec: mujoco.MjSpec, L: Layout, mats: _Materials | None) -> None:
     """The ground plane, the one world geom the wheels touch."""
     ground_cls = SemanticClass.TERRAIN if L.ground == "grass" else SemanticClass.GROUND
-    ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], material=mats(L.ground),
+    material = mats(L.ground) if mats is not None else ""
+    ground = spec.worldbody.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], material=material,
                                      contype=1, conaffinity=1, friction=[1.0, 0.005, 0.0001])
     ground.userdata = [ground_cls]
 
 
-def _add_movers(spec: mujoco.MjSpec, dplan: DriverPlan, mats: _Materials, rng_traffic: np.random.Generator,
-                rng_peds: np.random.Generator) -> None:
-    """A mocap body per traffic car and pedestrian, parked below ground until the driver moves it."""
-    for i, _ in enumerate(dplan.traffic):
+def _car_size(geoms: list[G]) -> tuple[float, float, float]:
+    """Full length, width and height of a car drawn at the origin facing +x (boxes and rolled wheel cylinders)."""
+    length = max(2 * g.size[0] if g.kind == "box" else 2 * (abs(g.pos[0]) + g.size[0]) for g in geoms)
+    width = max(2 * g.size[1] for g in geoms)
+    height = max(g.pos[2] + (g.size[2] if g.kind == "box" else g.size[0]) for g in geoms)
+    return float(length), float(width), float(height)
+
+
+def _add_traffic_bodies(spec: mujoco.MjSpec, n: int, mats: _Materials | None, rng: np.random.Generator) -> np.ndarray:
+    """A mocap body per traffic car, parked below ground until the driver moves it; returns their sizes (n, 3)."""
+    sizes = []
+    for i in range(n):
         body = spec.worldbody.add_body(name=f"traffic_{i}", mocap=True, pos=[0, 0, -50])
-        for g in car_geoms(rng_traffic):
+        geoms = car_geoms(rng)
+        for g in geoms:
             _add(body, g, mats)
-    for i in range(len(dplan.peds)):
-        body = spec.worldbody.add_body(name=f"ped_{i}", mocap=True, pos=[0, 0, -50])
-        shirt = (*rng_peds.uniform(0.2, 1.0, 3), 1.0)
-        _add(body, G("capsule", (0.19, 0.5, 0), (0, 0, 0.0), 0.0, "person", shirt, SemanticClass.PEDESTRIAN), mats, pos=[0, 0, 0.75])
-        skin = (*np.array([0.95, 0.75, 0.6]) * rng_peds.uniform(0.5, 1.0), 1.0)
-        _add(body, G("sphere", (0.12, 0, 0), (0, 0, 0), 0.0, "person", skin, SemanticClass.PEDESTRIAN), mats, pos=[0, 0, 1.55])
+        sizes.append(_car_size(geoms))
+    return np.asarray(sizes, float).reshape(n, 3)
 
 
 def _lamp_pools(plan: Plan, L: Layout, glow: float) -> list[G]:
@@ -301,31 +293,41 @@ def _static_classes(plan: Plan) -> dict[str, int]:
     return classes
 
 
-def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None = None) -> Scene:
-    """Build the world of one sequence (see the module docstring). Raises SceneError for a bad town/split."""
+def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None = None, visual: bool = True) -> Scene:
+    """Build the world of one sequence (see the module docstring). Raises SceneError for a bad town/split.
+
+    ``visual=False`` builds the same sequence for physics alone (tests, statistics): no materials or
+    textures, no far field, lamp pools or parked cars, and of the static plan only the tagged geoms
+    (lamps, stop signs, crossings); everything that moves, and every draw, is as in the full world.
+    """
     split, area = split_area(town, split)
     L = town_layout(town, area)
     plan = town_plan(town, area)
     ss = np.random.SeedSequence([int(seed) & ((1 << 63) - 1), town])
-    r_weather, r_route, r_traffic, r_peds, r_parked, r_textures = (np.random.default_rng(s) for s in ss.spawn(6))
+    r_weather, r_route, r_traffic, r_peds, r_parked, r_textures, r_signals = (np.random.default_rng(s) for s in ss.spawn(7))
     weather = draw_weather(r_weather)
 
     spec = _new_spec(town, area, camera, weather)
-    mats = _Materials(spec, r_textures, weather)
+    mats = _Materials(spec, r_textures, weather) if visual else None
     _add_ground(spec, L, mats)
-    for g in plan.geoms:
+    for g in plan.geoms if visual else [g for g in plan.geoms if g.tag]:
         _add(spec.worldbody, g, mats)
-    far = far_field(town, area, seed)
+    far = far_field(town, area, seed) if visual else []
     for g in far:
         _add(spec.worldbody, g, mats, castshadow=False)  # outside the shadow box
-    pools = _lamp_pools(plan, L, weather["lamp_glow"]) if weather["street_lamps"] else []
+    pools = _lamp_pools(plan, L, weather["lamp_glow"]) if weather["street_lamps"] and visual else []
     for g in pools:
         _add(spec.worldbody, g, mats, castshadow=False)
-    parked = parked_cars(plan, r_parked, PARKED_FRACTION[town])
+    parked = parked_cars(plan, r_parked, PARKED_FRACTION[town]) if visual else []
     for g in parked:
         _add(spec.worldbody, g, mats)
-    dplan = _driver_plan(L, plan, r_route, r_traffic, r_peds)
-    _add_movers(spec, dplan, mats, r_traffic, r_peds)
+    ego = make_route(L, r_route, ROUTE_EGO_M, first_turns=1)
+    routes, s0 = _traffic(L, r_traffic, ego.xy[int(EGO_START_M / DS)])
+    extend_seed = int(r_traffic.integers(1 << 63))
+    sizes = _add_traffic_bodies(spec, len(routes), mats, r_traffic)
+    peds = plan_pedestrians(L, plan, N_PEDS[town], r_peds)
+    add_pedestrian_bodies(spec, peds, lambda body, g, pos: _add(body, g, mats, pos), r_peds)
+    dplan = DriverPlan(ego, routes, s0, sizes, extend_seed, draw_signals(L, plan, r_signals), _stop_signs(plan), plan, peds)
     add_ego_car(spec, camera, headlights=weather["headlights"])
     _add_sun(spec, weather)
 
@@ -342,8 +344,9 @@ def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None
         "geoms_parked_cars": len(parked),
         "static_classes": _static_classes(plan),
         "n_traffic": len(dplan.traffic),
-        "n_pedestrians": len(dplan.peds),
-        "n_stops_planned": len(dplan.stops),
+        "n_pedestrians": len(peds),
+        "n_signals": len(dplan.signals.approaches),
+        "n_stop_signs": len(dplan.stops),
         "route_length_m": float(dplan.ego.length),
         "static_bbox_m": list(plan.bbox),
         "camera": camera.to_dict(),

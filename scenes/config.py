@@ -8,7 +8,7 @@ so does the map area that holds each split; callers ask :func:`town_split` and
 from scenes.errors import SceneError
 from scenes.layout import AREAS
 
-__all__ = ["TOWNS", "TOWN_STYLES", "SPLITS", "N_TRAFFIC", "N_PEDS", "PARKED_FRACTION", "FIRST_STOP_AFTER_M",
+__all__ = ["TOWNS", "TOWN_STYLES", "SPLITS", "N_TRAFFIC", "N_PEDS", "PARKED_FRACTION", "ROAD_SPEEDS_MPS",
            "check_town", "town_split", "split_area"]
 
 TOWNS: tuple[int, ...] = (1, 2, 3, 5)
@@ -18,9 +18,10 @@ SPLITS: dict[int, tuple[str, ...]] = {1: ("train",), 2: ("train",), 3: ("train",
 N_TRAFFIC = {1: 14, 2: 10, 3: 12, 5: 12}
 N_PEDS = {1: 36, 2: 18, 3: 14, 5: 26}
 PARKED_FRACTION = {1: 0.08, 2: 0.35, 3: 0.12, 5: 0.15}
-# The ego car's first stop is at the first intersection past this arc length: far enough that a
-# sequence rendered after the lead-in (eventsim.render.config) opens with the car at speed.
-FIRST_STOP_AFTER_M = 80.0
+# Cruise speed ranges (m/s) per road kind (scenes.traffic.road_kind), drawn per route leg for every car:
+# two-lane avenues and arterials are faster, industrial side streets slower.
+ROAD_SPEEDS_MPS = {"downtown": (8.0, 11.0), "avenue": (9.0, 12.0), "suburb": (7.0, 10.0), "industrial": (7.0, 10.0),
+                   "arterial": (11.0, 15.0)}
 
 
 def check_town(town: object) -> None:

@@ -1,10 +1,16 @@
-"""Routes through the road graph, the ego car's controller, and kinematic traffic and pedestrians.
+"""The ego car's controller and the world's agents: traffic, pedestrians and traffic lights.
 
-``Driver.step`` advances exactly one physics step: controller -> actuators (the controller runs at
-100 Hz and holds its commands in between, like a car's ECU), kinematic traffic/pedestrian mocap
-update for the new time, ``mj_step``. Steering is pure pursuit on the rear axle; speed follows a
-profile along the route: per-road cruise speeds (5-15 m/s), curvature limits, braking before turns,
-and stops at some intersections.
+Clocks. Physics runs at 1000 Hz; every CONTROL_EVERY-th step (100 Hz) the agents decide:
+the pedestrians advance one control period seeing the cars, the traffic model
+(scenes.traffic) gives every car, the ego car included, its acceleration under the same rules,
+and the ego controller turns its command into steering (pure pursuit on the rear axle) and
+throttle or brake, held until the next decision like a car's ECU. Traffic cars and pedestrians
+move kinematically at constant speed within a period, so their pose exists at any time.
+
+``step()`` costs little more than ``mj_step`` on the steps between decisions: nothing visual is
+written there. ``sync_visuals()`` writes every mocap pose and lamp colour for ``data.time`` and
+runs ``mj_kinematics``; whoever renders calls it first. Physics never reads mocap bodies or lamp
+colours (their geoms take no contacts), so a run is the same with or without rendering.
 """
 
 from dataclasses import dataclass
@@ -12,155 +18,48 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from scenes.layout import Layout
-from scenes.vehicle import BRAKE_KV, DRIVE_TORQUE_NM, EGO_BODY, MAX_STEER_RAD, WHEEL_RADIUS_M, WHEELBASE_M
+from scenes.actors import CAR_HALF_LEN_M, CAR_HALF_WID_M, PED_ID_BASE, ActorClass, ActorTable, CarsView, PedsView
+from scenes.classes import SemanticClass
+from scenes.layout import MAP_SEEDS, Layout
+from scenes.pedestrians import PedPlan, Pedestrians
+from scenes.signals import Signals
+from scenes.town import Plan
+from scenes.traffic import DS, Route, Traffic
+from scenes.vehicle import BRAKE_KV, DRIVE_TORQUE_NM, MAX_STEER_RAD, WHEEL_RADIUS_M, WHEELBASE_M, RoadRoughness
 
-__all__ = ["Route", "make_route", "Driver", "DriverPlan"]
+__all__ = ["Driver", "DriverPlan", "CONTROL_EVERY", "EGO_START_M"]
 
-DS = 0.5  # route resolution, metres
-A_LAT = 2.5  # lateral acceleration limit, m/s^2
-DECEL = 2.0  # planned braking, m/s^2
-CONTROL_EVERY = 10  # physics steps per controller update (100 Hz)
+CONTROL_EVERY = 10  # physics steps per decision (100 Hz)
 EGO_MASS = 1400.0
-
-
-@dataclass
-class Route:
-    """A lane-following path, resampled every DS metres: points (K, 2), headings (K,), and where nodes are."""
-
-    xy: np.ndarray
-    heading: np.ndarray
-    node_s: np.ndarray  # arc length at which the path reaches each intersection (start of a connector)
-    cruise: np.ndarray  # (K,) cruise speed of the road each point belongs to (filled by the planner)
-
-    @property
-    def length(self) -> float:
-        return (len(self.xy) - 1) * DS
-
-
-def _resample(pts: np.ndarray, marks: list) -> tuple[np.ndarray, np.ndarray, list]:
-    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    keep = np.concatenate([[True], seg > 1e-6])
-    pts = pts[keep]
-    idx_map = np.cumsum(keep) - 1
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    s = np.arange(0.0, cum[-1], DS)
-    xy = np.stack([np.interp(s, cum, pts[:, 0]), np.interp(s, cum, pts[:, 1])], 1)
-    d = np.gradient(xy, axis=0)
-    heading = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
-    return xy, heading, [cum[idx_map[m]] for m in marks]
-
-
-def _lane(L: Layout, road_idx: int, frm: int, offset: float) -> np.ndarray:
-    r = L.roads[road_idx]
-    s0, s1 = L.node_hw[r.a], r.length - L.node_hw[r.b]
-    s = np.linspace(s0, s1, max(2, int((s1 - s0) / 3.0) + 1))
-    p, t = r.sample(s)
-    if frm != r.a:
-        p, t = p[::-1], -t[::-1]
-    right = np.stack([t[:, 1], -t[:, 0]], 1)
-    return p + right * offset
-
-
-def _connector(p0, d0, p1, d1, n=14) -> np.ndarray:
-    """A cubic Bezier from p0 (heading d0) to p1 (heading d1), close to a circular arc for turns."""
-    k = np.linalg.norm(p1 - p0) / 3.0
-    A = np.array([d0, -d1]).T
-    if abs(np.linalg.det(A)) > 1e-2:
-        a, b = np.linalg.solve(A, p1 - p0)
-        if 0 < a < 40 and 0 < b < 40:
-            k = 0.55 * min(a, b)
-    c0, c1 = p0 + k * d0, p1 - k * d1
-    t = np.linspace(0, 1, n)[1:-1, None]
-    return (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * c0 + 3 * (1 - t) * t ** 2 * c1 + t ** 3 * p1
-
-
-def make_route(L: Layout, rng: np.random.Generator, length_m: float, start=None, first_turns: int = 0) -> tuple[Route, list]:
-    """A random walk (no U-turns) through the road graph, at least ``length_m`` long.
-
-    Cars keep to the inner lane of their direction (the only one on one-lane roads), which leaves
-    every turn a radius the ego car's steering can follow without touching a curb. At each
-    intersection the walk turns with probability 0.5 (always at the first ``first_turns`` ones).
-    ``start`` = (road index, from-node) or None to draw one. Returns the route and the list of
-    (road index, from-node) legs it drives.
-    """
-    if start is None:
-        ri = int(rng.integers(len(L.roads)))
-        frm = L.roads[ri].a if rng.random() < 0.5 else L.roads[ri].b
-    else:
-        ri, frm = start
-    legs, pieces, marks, total = [], [], [], 0.0
-    while True:
-        r = L.roads[ri]
-        off = 0.5 * r.lane_w
-        seg = _lane(L, ri, frm, off)
-        if pieces:
-            prev = pieces[-1]
-            d0 = prev[-1] - prev[-2]
-            d1 = seg[1] - seg[0]
-            conn = _connector(prev[-1], d0 / np.linalg.norm(d0), seg[0], d1 / np.linalg.norm(d1))
-            marks.append(sum(len(p) for p in pieces) - 1)
-            pieces.append(conn)
-        pieces.append(seg)
-        legs.append((ri, frm))
-        total += np.linalg.norm(np.diff(seg, axis=0), axis=1).sum()
-        if total >= length_m:
-            break
-        to = r.b if frm == r.a else r.a
-        options = [k for k in L.node_roads[to] if k != ri] or [ri]
-        d_in = seg[-1] - seg[-2]
-        d_in /= np.linalg.norm(d_in)
-
-        def d_out(k):
-            q = L.roads[k]
-            t = q.sample(0.0)[1] if q.a == to else -q.sample(q.length)[1]
-            return float(t @ d_in)
-
-        turns = [k for k in options if d_out(k) < 0.7]
-        if turns and (len(legs) <= first_turns or rng.random() < 0.5):
-            options = turns
-        ri, frm = int(options[rng.integers(len(options))]), to
-    pts = np.concatenate(pieces)
-    xy, heading, node_s = _resample(pts, marks)
-    return Route(xy, heading, np.asarray(node_s), np.zeros(len(xy))), legs
-
-
-def speed_profile(route: Route, cruise_per_leg: np.ndarray, v_max: float = 15.0) -> np.ndarray:
-    """Max speed at every route point: cruise speed of its road, curvature limit, braking ahead."""
-    k = len(route.xy)
-    leg = np.searchsorted(route.node_s, np.arange(k) * DS, side="right")
-    v = cruise_per_leg[np.clip(leg, 0, len(cruise_per_leg) - 1)].astype(float)
-    dh = np.abs(np.gradient(route.heading)) / DS
-    w = int(3.0 / DS)
-    kappa = np.array([dh[max(0, i - w):i + w + 1].max() for i in range(k)])
-    v = np.minimum(v, np.sqrt(A_LAT / np.maximum(kappa, 1e-4)))
-    v = np.minimum(v, v_max)
-    for i in range(k - 2, -1, -1):
-        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * DECEL * DS))
-    return v
+ROLLING_FF = 0.15  # m/s^2 of throttle feed-forward for rolling losses
+HOLD_BELOW_MPS = 0.5  # below this speed a non-positive command holds the car on its brakes
+# The ego car starts this far into its route's first lane: clear of the crossing at the lane's start.
+EGO_START_M = 6.0
 
 
 @dataclass
 class DriverPlan:
-    """Everything the sequence seed fixed: ego route, stops, traffic routes, pedestrians."""
+    """Everything the sequence seed fixed for the driver: routes, car sizes, lights, pedestrians."""
 
     ego: Route
-    ego_profile: np.ndarray
-    stops: np.ndarray  # (S,) route arc lengths of stop points
-    dwell_s: np.ndarray  # (S,) seconds stopped
-    traffic: list  # [(Route, profile, s0)]
-    peds: np.ndarray  # (P, 7): x0, y0, x1, y1, speed, phase, lateral offset
+    traffic: list  # [Route]
+    traffic_s0: np.ndarray  # (N,) start arc length of each traffic car
+    traffic_size: np.ndarray  # (N, 3) full length, width, height of each traffic car
+    extend_seed: int  # seeds the traffic routes' extensions
+    signals: Signals
+    stops: frozenset  # (node, road) approaches with a stop sign
+    town_plan: Plan  # the map's static plan (crossing tags)
+    pedestrians: PedPlan
 
 
 class Driver:
-    """Drives the ego car along its route and animates traffic and pedestrians (see module doc)."""
+    """Drives the ego car and moves everything else (see module doc)."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, plan: DriverPlan, layout: Layout,
                  rng: np.random.Generator) -> None:
         if abs(model.opt.timestep - 0.001) > 1e-12:
             raise ValueError(f"model.opt.timestep must be 0.001 s, got {model.opt.timestep}")
         self.model, self.data, self.plan, self.layout = model, data, plan, layout
-        self._body = model.body(EGO_BODY).id
         self._free_q = model.jnt_qposadr[model.joint("ego_free").id]
         self._free_v = model.jnt_dofadr[model.joint("ego_free").id]
         self._steer_q = [model.jnt_qposadr[model.joint(f"steer_{n}").id] for n in ("fl", "fr")]
@@ -168,68 +67,74 @@ class Driver:
         self._a_steer = [act("steer_fl"), act("steer_fr")]
         self._a_drive = [act("drive_rl"), act("drive_rr")]
         self._a_brake = [act(f"brake_{n}") for n in ("fl", "fr", "rl", "rr")]
-        self._traffic_mocap = [model.body_mocapid[model.body(f"traffic_{i}").id] for i in range(len(plan.traffic))]
-        self._ped_mocap = np.array([model.body_mocapid[model.body(f"ped_{i}").id] for i in range(len(plan.peds))], int)
-        self._traffic_mocap = np.array(self._traffic_mocap, int)
-        # traffic routes padded to one array (N, K): positions, headings, speed profiles
-        n = len(plan.traffic)
-        k = max((len(r.xy) for r, _, _ in plan.traffic), default=2)
-        self._txy, self._thd, self._tprof = np.zeros((n, k, 2)), np.zeros((n, k)), np.zeros((n, k))
-        self._tlen = np.array([len(r.xy) for r, _, _ in plan.traffic], int)
-        for j, (r, prof, _) in enumerate(plan.traffic):
-            m = len(r.xy)
-            self._txy[j, :m], self._txy[j, m:] = r.xy, r.xy[-1]
-            self._thd[j, :m], self._thd[j, m:] = r.heading, r.heading[-1]
-            self._tprof[j, :m], self._tprof[j, m:] = prof, 0.0
-        P = plan.peds
-        seg = np.linalg.norm(P[:, 2:4] - P[:, 0:2], axis=1)
-        self._ped_invlen = 1.0 / np.maximum(seg, 1e-6)
-        dirv = (P[:, 2:4] - P[:, 0:2]) * self._ped_invlen[:, None]
-        self._ped_nrm = np.stack([-dirv[:, 1], dirv[:, 0]], 1)
-        self._ped_yaw = np.arctan2(dirv[:, 1], dirv[:, 0])
-        # a per-run jitter of the controller's gains and look-ahead, drawn once
-        self._la_gain = float(rng.uniform(0.4, 0.5))
+        self._traffic_mocap = np.array([model.body_mocapid[model.body(f"traffic_{i}").id] for i in range(len(plan.traffic))], int)
+        plan.signals.bind(model)
+        half = plan.traffic_size[:, :2] / 2 if len(plan.traffic) else np.zeros((0, 2))
+        self._traffic = Traffic(layout, plan.signals, plan.stops, plan.traffic, plan.traffic_s0, half, plan.ego,
+                               (CAR_HALF_LEN_M, CAR_HALF_WID_M), plan.extend_seed)
+        self._peds = Pedestrians(plan.pedestrians, layout, plan.town_plan, plan.signals)
+        self._road = RoadRoughness(model, MAP_SEEDS[layout.town])  # the map's bumps, the same in every sequence
+        self._la_gain = float(rng.uniform(0.4, 0.5))  # a per-run jitter of the pure-pursuit look-ahead
         self.reset()
 
     # --- public API ---------------------------------------------------------------------------------
     def reset(self) -> None:
-        m, d, p = self.model, self.data, self.plan
+        m, d, route = self.model, self.data, self.plan.ego
         mujoco.mj_resetData(m, d)
-        x, y = p.ego.xy[0]
-        yaw = p.ego.heading[0]
+        self._i = int(EGO_START_M / DS)
+        x, y = route.xy[self._i]
+        yaw = route.heading[self._i]
         d.qpos[self._free_q:self._free_q + 7] = [x, y, 0.002, np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
-        self._i = 0  # route index of the car
-        self._stop_k = 0
-        self._dwell_until = None
         self._steps = 0
         self.throttle = self.brake = self.steer_cmd = 0.0
-        self._ts = np.array([t[2] for t in p.traffic], float)
-        self._tv = np.zeros(len(p.traffic))
-        self._tyield = np.zeros(len(p.traffic), bool)
-        self._ttarget = np.zeros(len(p.traffic))
-        self._set_mocap(0.0)
+        self._traffic.reset()
+        self._peds.reset(0.0)
         mujoco.mj_forward(m, d)
+        self.sync_visuals()
 
     def step(self) -> None:
+        """One physics step; the agents decide on every CONTROL_EVERY-th.
+
+        A decision first refreshes the kinematics (after mj_step they describe the step's start), so
+        what it reads is of now whether or not sync_visuals ran in between.
+        """
         if self._steps % CONTROL_EVERY == 0:
+            d = self.data
+            mujoco.mj_kinematics(self.model, d)
             self._control()
-        d = self.data
-        d.ctrl[self._a_steer] = self.steer_cmd
-        d.ctrl[self._a_drive] = self.throttle
-        d.ctrl[self._a_brake] = self.brake
-        self._advance_traffic(self.model.opt.timestep)
-        self._set_mocap(d.time + self.model.opt.timestep)
-        mujoco.mj_step(self.model, d)
+            self._road.apply(d)
+            d.ctrl[self._a_steer] = self.steer_cmd
+            d.ctrl[self._a_drive] = self.throttle
+            d.ctrl[self._a_brake] = self.brake
+        mujoco.mj_step(self.model, self.data)
         self._steps += 1
 
+    def sync_visuals(self) -> None:
+        """Write every mocap pose and lamp colour for ``data.time`` and update the kinematics the renderer reads."""
+        m, d = self.model, self.data
+        t = d.time
+        if len(self._traffic_mocap):
+            xy, yaw = self._traffic.traffic_poses(t)
+            d.mocap_pos[self._traffic_mocap, :2] = xy
+            d.mocap_pos[self._traffic_mocap, 2] = 0.0
+            d.mocap_quat[self._traffic_mocap] = _yaw_quat(yaw)
+        self._peds.set_mocap(m, d, t)
+        if len(self.plan.signals.lamps):
+            ids, rgba = self.plan.signals.lamp_rgba(t)
+            m.geom_rgba[ids] = rgba
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_camlight(m, d)  # cameras and lights follow their bodies only here
+
     def vehicle_state(self) -> dict:
+        """The chassis' state now, read from qpos/qvel (so the same whether or not kinematics ran since the step)."""
         d = self.data
+        pos, quat, R = self._chassis()
         lin = d.qvel[self._free_v:self._free_v + 3].copy()
-        R = d.xmat[self._body].reshape(3, 3)
         ang = R @ d.qvel[self._free_v + 3:self._free_v + 6]
         return {
-            "position": d.xpos[self._body].copy(),
-            "quat_wxyz": d.xquat[self._body].copy(),
+            "position": pos,
+            "quat_wxyz": quat,
             "lin_vel": lin,
             "ang_vel": ang,
             "speed": float(lin @ R[:, 0]),
@@ -238,132 +143,106 @@ class Driver:
             "brake": float(self.brake),
         }
 
-    @property
-    def route_progress_m(self) -> float:
-        """Arc length along the ego route of the car's current route point."""
-        return self._i * DS
+    def actors(self) -> ActorTable:
+        """The traffic cars (ids 0..), then the pedestrians (ids PED_ID_BASE..); fixed for the sequence."""
+        n = len(self.plan.traffic)
+        ped_sizes = np.asarray(self._peds.table(), np.float32).reshape(-1, 3)
+        p = len(ped_sizes)
+        kind = np.r_[np.full(n, ActorClass.CAR), np.full(p, ActorClass.PEDESTRIAN)].astype(np.uint8)
+        semantic = np.r_[np.full(n, SemanticClass.VEHICLE), np.full(p, SemanticClass.PEDESTRIAN)].astype(np.uint8)
+        ids = np.r_[np.arange(n), PED_ID_BASE + np.arange(p)].astype(np.int32)
+        car_sizes = np.asarray(self.plan.traffic_size, np.float32).reshape(-1, 3)
+        return ActorTable(ids, kind, semantic, np.concatenate([car_sizes, ped_sizes]))
 
-    # --- ego controller -----------------------------------------------------------------------------
+    def actor_poses(self) -> np.ndarray:
+        """(A, 4) float32 x, y, z, yaw of every actor at ``data.time``, in :meth:`actors` order."""
+        xy, yaw = self._traffic.traffic_poses(self.data.time)
+        cars = np.column_stack([xy, np.zeros(len(yaw)), yaw])
+        return np.concatenate([cars, np.asarray(self._peds.poses(self.data.time), float).reshape(-1, 4)]).astype(np.float32)
+
+    def cars(self) -> CarsView:
+        """Every car at ``data.time``, the ego car last."""
+        return self._traffic.view(self.data.time, *self._ego_pose())
+
+    def peds(self) -> PedsView:
+        """Every pedestrian at the end of the current control period (at ``data.time`` on a decision step)."""
+        return self._peds.view()
+
+    def signal_state(self) -> dict[tuple[int, int], int]:
+        """(node, road) -> GREEN/YELLOW/RED of every signalized approach at ``data.time``."""
+        states = self.plan.signals.states(self.data.time)
+        return {a: int(s) for a, s in zip(self.plan.signals.approaches, states)}
+
+    def waiting_at_red(self) -> int:
+        """How many cars (the ego car included) stand at a red light now."""
+        return int(self._traffic.waiting_at_red().sum())
+
+    @property
+    def events(self) -> list[dict]:
+        """Stop-line crossings: car (row of :meth:`cars`), ego, node, road, state (the light), granted, t."""
+        return self._traffic.events
+
+    # --- the decisions ------------------------------------------------------------------------------
+    def _chassis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, quaternion (w, x, y, z) and rotation matrix of the chassis from its free joint's qpos.
+
+        Not data.xpos/xmat: after mj_step those still describe the step's start, and sync_visuals'
+        mj_kinematics refreshes them, so reading them would make a run depend on whether it renders.
+        """
+        q = self.data.qpos[self._free_q:self._free_q + 7]
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, q[3:7])
+        return q[:3].copy(), q[3:7].copy(), R.reshape(3, 3)
+
+    def _ego_pose(self) -> tuple[np.ndarray, float, float]:
+        """(xy, yaw, speed along the heading) of the ego car now."""
+        pos, _, R = self._chassis()
+        v = float(self.data.qvel[self._free_v:self._free_v + 3] @ R[:, 0])
+        return pos[:2], float(np.arctan2(R[1, 0], R[0, 0])), v
+
     def _control(self) -> None:
-        d, p = self.data, self.plan
-        R = d.xmat[self._body].reshape(3, 3)
-        fwd = R[:2, 0] / max(np.linalg.norm(R[:2, 0]), 1e-9)
-        pos = d.xpos[self._body][:2]
-        v = float(d.qvel[self._free_v:self._free_v + 3] @ R[:, 0])
-        route = p.ego
+        d, route = self.data, self.plan.ego
+        pos, yaw, v = self._ego_pose()
+        fwd = np.array([np.cos(yaw), np.sin(yaw)])
         lo, hi = max(0, self._i - 10), min(len(route.xy), self._i + 80)
         self._i = lo + int(np.argmin(((route.xy[lo:hi] - pos) ** 2).sum(1)))
+        h = route.heading[self._i]
+        ego_s = max(0.0, self._i * DS + float((pos - route.xy[self._i]) @ np.array([np.cos(h), np.sin(h)])))
+        self._traffic.advance_to(d.time)
+        cars = self._traffic.view(d.time, pos, yaw, v)
+        self._peds.advance(d.time, CONTROL_EVERY * self.model.opt.timestep, cars)
+        a_cmd = self._traffic.control(cars, self.peds(), ego_s)
         if self._i >= len(route.xy) - 40:  # end of the route: stop and stay
             self.throttle, self.brake = 0.0, 1.0
             return
-        # steering: pure pursuit around the rear axle
+        self.steer_cmd = self._steer(pos, fwd, v)
+        self.throttle, self.brake = _pedals(a_cmd, v)
+
+    def _steer(self, pos: np.ndarray, fwd: np.ndarray, v: float) -> float:
+        """Pure pursuit around the rear axle, looking ahead further at speed."""
+        route = self.plan.ego
         rear = pos - fwd * WHEELBASE_M / 2
         la = float(np.clip(3.0 + self._la_gain * abs(v), 4.0, 12.0))
         j = min(len(route.xy) - 1, self._i + int((la + WHEELBASE_M / 2) / DS))
         tgt = route.xy[j] - rear
         alpha = np.arctan2(fwd[0] * tgt[1] - fwd[1] * tgt[0], fwd @ tgt)
         ld = max(np.linalg.norm(tgt), 1.0)
-        self.steer_cmd = float(np.clip(np.arctan2(2 * WHEELBASE_M * np.sin(alpha), ld), -MAX_STEER_RAD, MAX_STEER_RAD))
-        # speed
-        s = self._i * DS
-        ahead = int(max(2.0, abs(v) * 0.5) / DS)
-        v_ref = float(p.ego_profile[self._i:self._i + ahead + 1].min())
-        t = d.time
-        if self._stop_k < len(p.stops):
-            s_stop = p.stops[self._stop_k]
-            if self._dwell_until is not None:
-                if t >= self._dwell_until:
-                    self._stop_k += 1
-                    self._dwell_until = None
-                else:
-                    v_ref = 0.0
-            elif s_stop - s < 2.0 and abs(v) < 0.3:
-                self._dwell_until = t + float(p.dwell_s[self._stop_k])
-                v_ref = 0.0
-            else:
-                v_ref = min(v_ref, np.sqrt(2 * DECEL * max(0.0, s_stop - s - 1.0)))
-                if s > s_stop + 5.0:  # passed it (should not happen); do not brake forever
-                    self._stop_k += 1
-        v_ref = min(v_ref, self._follow_limit(pos, fwd))
-        a_cmd = 1.2 * (v_ref - v) + 0.15  # small feed-forward for rolling losses
-        if v_ref < 0.05 and abs(v) < 0.5:
-            self.throttle, self.brake = 0.0, 1.0
-        elif a_cmd >= 0:
-            a_max = 2 * DRIVE_TORQUE_NM / WHEEL_RADIUS_M / EGO_MASS
-            self.throttle, self.brake = float(np.clip(a_cmd / a_max, 0, 1)), 0.0
-        else:
-            per_unit = 4 * BRAKE_KV * max(abs(v), 0.3) / (WHEEL_RADIUS_M ** 2 * EGO_MASS)
-            self.throttle, self.brake = 0.0, float(np.clip(-a_cmd / per_unit, 0, 1))
+        return float(np.clip(np.arctan2(2 * WHEELBASE_M * np.sin(alpha), ld), -MAX_STEER_RAD, MAX_STEER_RAD))
 
-    def _follow_limit(self, pos, fwd) -> float:
-        """Speed that keeps a gap to traffic ahead driving the same way (adaptive cruise)."""
-        if not len(self._ts):
-            return np.inf
-        xy, hd = self._traffic_pose()
-        rel = xy - pos
-        ahead = rel @ fwd
-        lat = np.abs(rel[:, 0] * fwd[1] - rel[:, 1] * fwd[0])
-        same = np.cos(hd - np.arctan2(fwd[1], fwd[0])) > 0.7
-        m = (ahead > 0) & (ahead < 35) & (lat < 1.8) & same
-        if not m.any():
-            return np.inf
-        gap = ahead[m].min() - 9.0
-        return max(0.0, gap / 1.5)
 
-    # --- traffic and pedestrians --------------------------------------------------------------------
-    def _traffic_pose(self):
-        if not len(self._ts):
-            return np.zeros((0, 2)), np.zeros(0)
-        i = np.minimum(self._ts / DS, self._tlen - 1.001)
-        i0 = i.astype(int)
-        f = i - i0
-        n = np.arange(len(i0))
-        xy = (1 - f)[:, None] * self._txy[n, i0] + f[:, None] * self._txy[n, i0 + 1]
-        hd = (1 - f) * self._thd[n, i0] + f * self._thd[n, i0 + 1]
-        return xy, hd
+def _pedals(a_cmd: float, v: float) -> tuple[float, float]:
+    """(throttle, brake) in [0, 1] for a commanded acceleration at speed ``v``: the drive torque's and the
+    brakes' (velocity-proportional) authority inverted; a stopped car with no positive command holds."""
+    if a_cmd < ROLLING_FF and abs(v) < HOLD_BELOW_MPS:
+        return 0.0, 1.0
+    a = a_cmd + ROLLING_FF
+    if a >= 0:
+        a_max = 2 * DRIVE_TORQUE_NM / WHEEL_RADIUS_M / EGO_MASS
+        return float(np.clip(a / a_max, 0, 1)), 0.0
+    per_unit = 4 * BRAKE_KV * max(abs(v), 0.3) / (WHEEL_RADIUS_M ** 2 * EGO_MASS)
+    return 0.0, float(np.clip(-a / per_unit, 0, 1))
 
-    def _advance_traffic(self, dt: float) -> None:
-        if not len(self._ts):
-            return
-        if self._steps % CONTROL_EVERY == 0:  # who has to wait (for the ego car, or a car in front)
-            xy, hd = self._traffic_pose()
-            fw = np.stack([np.cos(hd), np.sin(hd)], 1)
-            ego = self.data.xpos[self._body][:2]
-            others = np.concatenate([xy, ego[None]])
-            rel = others[None] - xy[:, None]  # (N, N+1, 2)
-            ahead = (rel * fw[:, None]).sum(-1)
-            lat = np.abs(rel[..., 0] * fw[:, None, 1] - rel[..., 1] * fw[:, None, 0])
-            n = len(xy)
-            prio = np.ones((n, n + 1), bool)
-            prio[:, :n] = np.arange(n)[None] < np.arange(n)[:, None]  # crossing: lower index goes first
-            same = np.ones((n, n + 1), bool)
-            same[:, :n] = np.cos(hd[None] - hd[:, None]) > 0.7
-            block = (ahead > 0) & (ahead < 10.0) & (lat < 2.2) & (same | prio)
-            block[np.arange(n), np.arange(n)] = False
-            self._tyield = block.any(1)
-            i = np.minimum((self._ts / DS).astype(int), self._tlen - 1)
-            self._ttarget = np.where(self._tyield, 0.0, self._tprof[np.arange(n), i])
-        v = self._tv
-        v = np.where(self._ttarget >= v, np.minimum(self._ttarget, v + 2.0 * dt), np.maximum(self._ttarget, v - 5.0 * dt))
-        self._tv = v
-        self._ts = np.minimum(self._ts + v * dt, (self._tlen - 1) * DS - 1.0)
 
-    def _set_mocap(self, t: float) -> None:
-        d = self.data
-        if len(self._ts):
-            xy, hd = self._traffic_pose()
-            d.mocap_pos[self._traffic_mocap, :2] = xy
-            d.mocap_pos[self._traffic_mocap, 2] = 0.0
-            d.mocap_quat[self._traffic_mocap] = np.stack([np.cos(hd / 2), 0 * hd, 0 * hd, np.sin(hd / 2)], 1)
-        P = self.plan.peds
-        if len(P):
-            a, b = P[:, 0:2], P[:, 2:4]
-            u = (P[:, 5] + P[:, 4] * t * self._ped_invlen) % 2.0
-            forward = u < 1.0
-            f = np.where(forward, u, 2.0 - u)[:, None]
-            off = np.where(forward, P[:, 6], -P[:, 6])[:, None]
-            xy = a + f * (b - a) + self._ped_nrm * off
-            yaw = self._ped_yaw + np.where(forward, 0.0, np.pi)
-            d.mocap_pos[self._ped_mocap, :2] = xy
-            d.mocap_pos[self._ped_mocap, 2] = 0.15 + 0.03 * np.abs(np.sin(2 * np.pi * 1.8 * t + P[:, 5] * 7))
-            d.mocap_quat[self._ped_mocap] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], 1)
+def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
+    z = np.zeros_like(yaw)
+    return np.stack([np.cos(yaw / 2), z, z, np.sin(yaw / 2)], 1)

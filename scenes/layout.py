@@ -10,11 +10,13 @@ from functools import cached_property, lru_cache
 
 import numpy as np
 
-__all__ = ["Road", "Layout", "town_layout", "MAP_SEEDS", "AREAS"]
+__all__ = ["Road", "Corner", "Layout", "town_layout", "MAP_SEEDS", "AREAS", "PARK_W", "SIDEWALK_INTO_JUNCTION_M"]
 
 MAP_SEEDS = {1: 1_000_001, 2: 2_000_003, 3: 3_000_007, 5: 5_000_011}
 AREAS = {1: ("main",), 2: ("main",), 3: ("main",), 5: ("val", "test")}
 PARK_W = 2.4  # parking lane width, metres
+SIDEWALK_INTO_JUNCTION_M = 1.0  # a road's sidewalk strips run this far past node_hw towards the node
+ARC_SAG_M = 0.05  # a kerb arc is a polyline whose pieces stray at most this far from the circle
 
 
 @dataclass
@@ -58,6 +60,91 @@ class Road:
         return self.pts[i] + t * d, d / seglen[..., None]
 
 
+@dataclass(frozen=True)
+class Corner:
+    """The kerb around a junction corner: between road ``road_a`` and the next road counter-clockwise around
+    ``node``, ``road_b``. ``kerb`` runs from road_a's kerb ``s_a`` from the node, where road_a's sidewalk strip
+    ends, round the corner (an arc clear of the cars turning right there, else the kerb lines' meeting point) to
+    road_b's kerb ``s_b`` from the node; the carriageway lies on its left, the corner's sidewalk on its right."""
+
+    node: int
+    road_a: int
+    road_b: int
+    kerb: np.ndarray  # (K, 2)
+    s_a: float
+    s_b: float
+
+
+def _left(u: np.ndarray) -> np.ndarray:
+    return np.array([-u[1], u[0]])
+
+
+def _distinct(pts: np.ndarray) -> np.ndarray:
+    """A polyline without its repeated points."""
+    return pts[np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-3]]
+
+
+def _kerb_radius(ua: np.ndarray, la: float, ha: float, ub: np.ndarray, lb: float, hb: float, turn_from: float) -> float:
+    """The radius of a convex corner's kerb arc: a car turning right from road a into road b drives its inner lanes
+    (``la``, ``lb`` from the centre lines, half widths ``ha``, ``hb``) from ``turn_from`` before the node to as far
+    after it, close to a circle tangent to both lanes (scenes.traffic's connectors); the kerb follows that circle,
+    as far outside it as the kerbs run outside the lanes, so a turning car has the room it has on the road."""
+    gap = np.arctan2(ua[0] * ub[1] - ua[1] * ub[0], ua @ ub) % (2 * np.pi)
+    na, nb = _left(ua), _left(ub)
+    pa, pb = np.linalg.solve(np.stack([ua, -ub], 1), -lb * nb - la * na)  # where the lanes' lines meet
+    return float((turn_from - max(pa, pb)) * np.tan(gap / 2) - min(ha - la, hb - lb))
+
+
+def _corner_kerb(node: np.ndarray, ua: np.ndarray, ha: float, ub: np.ndarray, hb: float, node_hw: float,
+                 walk_w: float, radius: float) -> tuple[np.ndarray, float, float]:
+    """The kerb of a corner between roads leaving ``node`` along ``ua`` and (next counter-clockwise) ``ub``, of half
+    widths ``ha``, ``hb``, with a sidewalk ``walk_w`` wide round it and, if convex, an arc of ``radius`` (ending by
+    ``node_hw``, where the roads' straight parts begin); and where it meets each road's kerb (its distance from the
+    node along ua, ub): the strips' ends, SIDEWALK_INTO_JUNCTION_M inside node_hw where the arc leaves room. At an
+    acute corner the strips begin further out, where the sidewalk round the corner has room beside both
+    carriageways."""
+    reach = node_hw - SIDEWALK_INTO_JUNCTION_M
+    na, nb = _left(ua), _left(ub)
+    kerb_a = lambda s: node + s * ua + ha * na
+    kerb_b = lambda s: node + s * ub - hb * nb
+    gap = np.arctan2(ua[0] * ub[1] - ua[1] * ub[0], ua @ ub) % (2 * np.pi)
+    straight = lambda: (_distinct(np.stack([kerb_a(reach), kerb_a(0.0), kerb_b(0.0), kerb_b(reach)])), reach, reach)
+    if abs(np.sin(gap)) < 1e-3:  # straight on: the kerbs continue each other, with a step where the widths differ
+        return straight()
+    ca, cb = np.linalg.solve(np.stack([ua, -ub], 1), -hb * nb - ha * na)  # where the kerb lines meet
+    if abs(gap - np.pi) < np.pi / 6 and max(abs(ca), abs(cb)) > reach:  # nearly straight on, widths differ
+        return straight()
+    tan_h = np.tan(gap / 2)
+    t = min(radius / tan_h, node_hw - ca, node_hw - cb) if gap < np.pi else 0.0  # the arc's tangent length
+    t = max(t, 0.0, walk_w / np.tan(gap) if gap < np.pi / 2 else 0.0)
+    s_a, s_b = max(reach, ca + t), max(reach, cb + t)
+    radius = t * tan_h
+    if radius < 0.1:  # a sharp corner
+        return _distinct(np.stack([kerb_a(s_a), kerb_a(ca), kerb_b(s_b)])), s_a, s_b
+    ta, tb = kerb_a(ca + t), kerb_b(cb + t)
+    centre = kerb_a(ca) + (ua + ub) / np.linalg.norm(ua + ub) * radius / np.sin(gap / 2)
+    a0, a1 = (float(np.arctan2(*(p - centre)[::-1])) for p in (ta, tb))
+    sweep = (a1 - a0 + np.pi) % (2 * np.pi) - np.pi
+    step = 2 * np.arccos(max(1 - ARC_SAG_M / radius, -1.0))
+    phi = a0 + sweep * np.linspace(0, 1, max(2, int(np.ceil(abs(sweep) / step)) + 1))
+    arc = centre + radius * np.stack([np.cos(phi), np.sin(phi)], 1)
+    return _distinct(np.concatenate([[kerb_a(s_a)], arc, [kerb_b(s_b)]])), s_a, s_b
+
+
+def _signed_distance(xy: np.ndarray, polys: np.ndarray) -> np.ndarray:
+    """Signed distance of points (K, 2) to the polygons (K, V, 2) paired with them (negative inside). A polygon
+    shorter than V repeats its last vertex: those edges have no length and cross nothing."""
+    a, b = polys, np.roll(polys, -1, axis=1)
+    p = xy[:, None, :]
+    d = b - a
+    t = np.clip(((p - a) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-12), 0.0, 1.0)
+    dist = np.linalg.norm(p - (a + t[..., None] * d), axis=-1).min(1)
+    up = (a[..., 1] > p[..., 1]) != (b[..., 1] > p[..., 1])
+    x_cut = a[..., 0] + (p[..., 1] - a[..., 1]) * d[..., 0] / np.where(d[..., 1] == 0, 1.0, d[..., 1])
+    inside = (up & (p[..., 0] < x_cut)).sum(1) % 2 == 1
+    return np.where(inside, -dist, dist)
+
+
 @dataclass
 class Layout:
     town: int
@@ -74,31 +161,105 @@ class Layout:
         lo, hi = self.nodes.min(0), self.nodes.max(0)
         return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
 
-    def road_distance(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For points (M, 2): distance to the nearest road centre line and that road's half width."""
-        segs_a, segs_b, hw = self._segments
+    def road_distance(self, xy: np.ndarray, open_ends: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """For points (M, 2): distance to the nearest road centre line and that road's half width. With
+        ``open_ends`` a road counts only for points beside it, not beyond its ends (the junctions take over there)."""
+        segs_a, segs_b, hw, first, last = self._segments
         p = np.asarray(xy, float).reshape(-1, 1, 2)
         d = segs_b - segs_a
-        t = np.clip(((p - segs_a) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-9), 0, 1)
+        u = ((p - segs_a) * d).sum(-1) / np.maximum((d * d).sum(-1), 1e-9)
+        t = np.clip(u, 0, 1)
         dist = np.linalg.norm(p - (segs_a + t[..., None] * d), axis=-1)
+        if open_ends:
+            dist[((u < 0) & first) | ((u > 1) & last)] = np.inf
         k = dist.argmin(1)
         return dist[np.arange(len(k)), k], hw[k]
 
     def on_road(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
-        """Whether points (M, 2) lie on a carriageway (or an intersection), widened by ``margin``."""
-        dist, hw = self.road_distance(xy)
+        """Whether points (M, 2) lie on a carriageway, widened by ``margin``: within half_w of a road's centre line,
+        or inside a junction's carriageway (:meth:`junction`), not on the sidewalk corners around it."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        dist, hw = self.road_distance(xy, open_ends=True)
         ok = dist <= hw + margin
-        dn = np.linalg.norm(np.asarray(xy, float).reshape(-1, 1, 2) - self.nodes[None], axis=-1)
-        return ok | (dn <= (self.node_hw + margin)[None]).any(1)
+        polys, reach = self._junction_polygons
+        near = (np.linalg.norm(xy[:, None] - self.nodes[None], axis=-1) <= reach + margin) & ~ok[:, None]
+        pi, ni = np.nonzero(near)
+        ok[pi[_signed_distance(xy[pi], polys[ni]) <= margin]] = True
+        return ok
+
+    def out_dir(self, node: int, k: int) -> np.ndarray:
+        """Unit direction in which road ``k`` leaves ``node`` (its end segment there: straight well past node_hw)."""
+        p = self.roads[k].pts
+        d = p[1] - p[0] if self.roads[k].a == node else p[-2] - p[-1]
+        return d / np.linalg.norm(d)
+
+    @cached_property
+    def corners(self) -> tuple[Corner, ...]:
+        """Every junction corner: per node, between each road and the next counter-clockwise (both sides of a
+        two-road node), in order of node and angle."""
+        out = []
+        for n, ks in enumerate(self.node_roads):
+            ang = [float(np.arctan2(*self.out_dir(n, k)[::-1])) for k in ks]
+            order = [ks[i] for i in np.argsort(ang, kind="stable")]
+            for i, ka in enumerate(order):
+                kb = order[(i + 1) % len(order)]
+                ra, rb = self.roads[ka], self.roads[kb]
+                ua, ub = self.out_dir(n, ka), self.out_dir(n, kb)
+                convex = (ua[0] * ub[1] - ua[1] * ub[0]) > 1e-3  # turning right round it: the gap is under 180 deg
+                radius = _kerb_radius(ua, ra.lane_w / 2, ra.half_w, ub, rb.lane_w / 2, rb.half_w,
+                                      self.node_hw[n]) if convex else 0.0
+                kerb, s_a, s_b = _corner_kerb(self.nodes[n], ua, ra.half_w, ub, rb.half_w, self.node_hw[n],
+                                              max(ra.sidewalk_w, rb.sidewalk_w), radius)
+                out.append(Corner(n, ka, kb, kerb, s_a, s_b))
+        return tuple(out)
+
+    def walk_start(self, k: int, node: int, side: int) -> float:
+        """How far from ``node`` the sidewalk strip of road ``k`` begins on ``side`` (+1 left of the road's a -> b
+        direction): where the corner round that side takes over."""
+        return self._walk_starts[(k, node, side)]
+
+    @cached_property
+    def _walk_starts(self) -> dict:
+        out = {}
+        for c in self.corners:  # a corner lies on the left of road_a and the right of road_b, looking out of the node
+            out[(c.road_a, c.node, 1 if self.roads[c.road_a].a == c.node else -1)] = c.s_a
+            out[(c.road_b, c.node, -1 if self.roads[c.road_b].a == c.node else 1)] = c.s_b
+        return out
+
+    def junction(self, node: int) -> np.ndarray:
+        """The carriageway of a junction: a polygon (counter-clockwise) of its corners' kerbs joined across each
+        road a metre past node_hw (where the roads' own strips have begun), so turning cars stay on it."""
+        mouth = self.node_hw[node] + 1.0
+        pts = []
+        for c in (c for c in self.corners if c.node == node):
+            ra, rb = self.roads[c.road_a], self.roads[c.road_b]
+            ua, ub = self.out_dir(node, c.road_a), self.out_dir(node, c.road_b)
+            pts += [self.nodes[node] + mouth * ua + ra.half_w * _left(ua), *c.kerb,
+                    self.nodes[node] + mouth * ub - rb.half_w * _left(ub)]
+        return np.asarray(pts)
+
+    @cached_property
+    def _junction_polygons(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every junction polygon padded to one vertex count (N, V, 2), and each one's reach from its node."""
+        polys = [self.junction(n) for n in range(len(self.nodes))]
+        v = max(len(p) for p in polys)
+        padded = np.stack([np.concatenate([p, np.repeat(p[-1:], v - len(p), 0)]) for p in polys])
+        reach = np.array([np.linalg.norm(p - q, axis=1).max() for p, q in zip(polys, self.nodes)])
+        return padded, reach
 
     @cached_property
     def _segments(self):
-        a, b, hw = [], [], []
+        """Every centre-line segment: starts, ends, half widths, and whether it is its road's first or last."""
+        a, b, hw, first, last = [], [], [], [], []
         for r in self.roads:
+            m = len(r.pts) - 1
             a.append(r.pts[:-1])
             b.append(r.pts[1:])
-            hw.append(np.full(len(r.pts) - 1, r.half_w))
-        return np.concatenate(a)[None], np.concatenate(b)[None], np.concatenate(hw)
+            hw.append(np.full(m, r.half_w))
+            first.append(np.arange(m) == 0)
+            last.append(np.arange(m) == m - 1)
+        return (np.concatenate(a)[None], np.concatenate(b)[None], np.concatenate(hw), np.concatenate(first),
+                np.concatenate(last))
 
 
 # --- town styles ------------------------------------------------------------------------------------

@@ -28,8 +28,9 @@ import numpy as np
 
 from scenes.layout import PARK_W
 
-__all__ = ["TEXTURES", "FACADES", "BANK", "ROAD_TILE_M", "ASPHALT_TILE_M", "LINE_TILE_M", "KERB_TILE_M", "CELLS", "NIGHT",
-           "Finish", "finish", "road_texture", "kind_of", "uniform", "pick_variant", "image", "png", "hash_str"]
+__all__ = ["TEXTURES", "FACADES", "LIT_AT_NIGHT", "BANK", "ROAD_TILE_M", "ASPHALT_TILE_M", "LINE_TILE_M", "KERB_TILE_M", "CELLS",
+           "SHOP_UNITS", "SHOP_W", "NIGHT", "YELLOW", "Finish", "finish", "road_texture", "kind_of", "tile_cells", "uniform",
+           "pick_variant", "image", "png", "hash_str"]
 
 BANK = 6  # variants of each texture a sequence may pick from; a process makes at most this many per name
 ROAD_TILE_M = 32.0  # length of road one road texture covers before it repeats
@@ -166,18 +167,24 @@ def _paint_cover(rng: np.random.Generator, h: int, w: int, col_m: float, wear: f
     return (rows < edge) & (worn > wear - 1.0)
 
 
-def _line(rng: np.random.Generator, dashed: bool) -> np.ndarray:
-    """A lane line's full width (rows) by LINE_TILE_M of its length (columns): paint faded by a slow factor, worn in
-    patches, with ragged edges; dashed, 3 m dashes with 3 m gaps, each dash worn differently."""
+YELLOW = "@yellow"  # suffix of a line texture painted yellow (the paint's colour is in the image, so wear shows asphalt)
+PAINT_BGR = {"": (230.0, 230.0, 230.0), YELLOW: (60.0, 180.0, 220.0)}
+
+
+def _line(name: str, rng: np.random.Generator) -> np.ndarray:
+    """A lane line's full width (rows) by LINE_TILE_M of its length (columns): paint (white, or yellow for a name
+    ending in YELLOW) faded by a slow factor, worn in patches down to the gray asphalt, with ragged edges; a
+    ``line_dashed`` has 3 m dashes with 3 m gaps, each dash worn differently. Lines draw with a white rgba."""
     h, w = 32, 1024
     col_m = LINE_TILE_M / w
     cover = _paint_cover(rng, h, w, col_m, rng.uniform(0.0, 0.35))
-    if dashed:
+    if kind_of(name) == "line_dashed":
         x = (np.arange(w) * col_m + rng.normal(0, 0.02, w)) % 6.0
         cover &= (x < 3.0)[None, :]
-    paint = 230 * (0.88 + 0.12 * _field(rng, 1, w, [(1, 5)], [1.0])) * (1 + rng.normal(0, 0.04, (h, w)))
-    under = 96 * (1 + rng.normal(0, 0.06, (h, w)))
-    return _gray(np.where(cover, paint, under))
+    fade = (0.88 + 0.12 * _field(rng, 1, w, [(1, 5)], [1.0])) * (1 + rng.normal(0, 0.04, (h, w)))
+    paint = fade[..., None] * np.asarray(PAINT_BGR[YELLOW if name.endswith(YELLOW) else ""], np.float32)
+    under = 96 * (1 + rng.normal(0, 0.06, (h, w, 1)))
+    return np.clip(np.where(cover[..., None], paint, under), 0, 255).astype(np.uint8)
 
 
 def _crosswalk(name: str, rng: np.random.Generator) -> np.ndarray:
@@ -336,6 +343,172 @@ def _facade(name: str, rng: np.random.Generator) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+# --- street level: shop fronts and doors (one thin box in front of a building's ground floor) -------------
+
+SHOP_UNITS = 4  # a shop-front texture is SHOP_UNITS shops side by side (one ground floor high)
+SHOP_W, SHOP_H = 192, 128  # texels of one shop (about 6 m by one floor: 3 cm texels)
+# fascia (sign band) colours, BGR: dark green, red, navy, black, cream, wood, teal, plum
+_FASCIA = [(40, 70, 25), (35, 35, 150), (80, 40, 20), (25, 25, 25), (200, 225, 235), (45, 80, 120), (110, 110, 30), (70, 30, 80)]
+
+
+def _glass(rng: np.random.Generator, h: int, w: int, night: bool) -> np.ndarray:
+    """Display-window glass (BGR float): by day the sky's reflection over a dim interior with goods in it (shelves,
+    racks, a poster); at night a lit interior with the goods dark against it."""
+    t = np.linspace(0, 1, h)[:, None, None]
+    warm, dim = rng.uniform((110, 175), (200, 235)), rng.uniform(0.6, 1.2)  # both drawn: day and night share a layout
+    inside = np.array([warm[0], warm[1], 255.0]) if night else np.array([70, 62, 55]) * dim
+    img = np.broadcast_to(inside * (1.0 - 0.2 * t), (h, w, 3)).copy()
+    for _ in range(int(rng.integers(3, 9))):  # goods: dark blocks on the lower two thirds
+        gw, gh = int(rng.uniform(0.08, 0.35) * w), int(rng.uniform(0.1, 0.4) * h)
+        x, y = int(rng.integers(0, max(1, w - gw))), int(rng.integers(h // 3, max(h // 3 + 1, h - gh)))
+        tone = rng.uniform(0.25, 0.9, 3) * (0.6 if night else 1.0)
+        img[y:y + gh, x:x + gw] *= tone
+    if not night:  # the sky's reflection, brightest at the top
+        img = 0.55 * img + (0.45 * (0.9 - 0.4 * t)) * np.array([205, 185, 165], float)
+    if rng.random() < 0.4:  # a poster on the glass
+        pw, ph = int(rng.uniform(0.15, 0.3) * w), int(rng.uniform(0.2, 0.35) * h)
+        x, y = int(rng.integers(0, max(1, w - pw))), int(rng.integers(h // 6, max(h // 6 + 1, h // 2)))
+        img[y:y + ph, x:x + pw] = rng.uniform(60, 240, 3)
+    return img + rng.normal(0, 3, (h, w, 1))
+
+
+def _lettering(rng: np.random.Generator, img: np.ndarray, y0: int, y1: int, x0: int, x1: int, colour: np.ndarray) -> None:
+    """A shop's name as blocks of letters (no real text: the face may be mirrored) centred in the band rows y0:y1."""
+    lh = max(3, int((y1 - y0) * rng.uniform(0.55, 0.75)))
+    words = [int(rng.integers(2, 8)) for _ in range(int(rng.integers(1, 4)))]
+    lw, gap = max(2, int(lh * rng.uniform(0.5, 0.75))), max(1, lh // 4)
+    width = sum(n * (lw + gap) for n in words) + 2 * lw * (len(words) - 1)
+    x = x0 + max(0, (x1 - x0 - width) // 2)
+    y = y0 + (y1 - y0 - lh) // 2
+    for n in words:
+        for _ in range(n):
+            if x + lw > x1:
+                return
+            top = y + (lh // 3 if rng.random() < 0.25 else 0)  # lower-case letters are shorter
+            img[top:y + lh, x:x + lw] = colour
+            if rng.random() < 0.6:  # a counter (the hole in o, a, e) keeps blocks from reading as bars
+                img[top + (y + lh - top) // 3:y + lh - (y + lh - top) // 3, x + lw // 3:x + lw - lw // 3] = img[y0, x0]
+            x += lw + gap
+        x += 2 * lw
+
+
+def _shop(rng: np.random.Generator, night: bool) -> tuple[np.ndarray, np.ndarray]:
+    """One shop (SHOP_H x SHOP_W, BGR float) and where it glows at night (bool): pilasters, a fascia with the shop's
+    name, sometimes an awning, display windows split by mullions over a stall riser, and a door (glazed or solid);
+    one shop in eight is shuttered."""
+    h, w = SHOP_H, SHOP_W
+    stone = rng.uniform(120, 210) * np.array([1.0, rng.uniform(0.95, 1.05), rng.uniform(1.0, 1.12)])
+    img = np.broadcast_to(stone, (h, w, 3)) * np.exp(_field(rng, h, w, [(2, 3), (8, 12)], [0.05, 0.04]))[..., None]
+    glow = np.zeros((h, w), bool)
+    band, pier, riser = int(rng.uniform(0.15, 0.23) * h), int(rng.uniform(0.03, 0.06) * w), int(rng.uniform(0.06, 0.12) * h)
+    fascia = np.asarray(_FASCIA[int(rng.integers(len(_FASCIA)))], float)
+    img[2:band] = fascia * rng.uniform(0.85, 1.1)
+    img[band - 2:band] *= 0.5  # the fascia's lower edge and its shadow
+    ink = np.full(3, 245.0) if fascia.mean() < 120 else np.array([30, 30, 30], float)
+    if rng.random() < 0.3:
+        ink = np.array([60, 190, 230], float)  # gold leaf
+    _lettering(rng, img, 2, band - 2, pier + 4, w - pier - 4, ink)
+    glow[2:band - 2, pier:w - pier] = (np.abs(img[2:band - 2, pier:w - pier] - ink).sum(-1) < 1) & (ink.mean() > 100)
+    top = band + 2
+    if rng.random() < 0.3:  # an awning: stripes, shaded to its lower edge, with a scalloped hem
+        ah = int(rng.uniform(0.1, 0.16) * h)
+        stripe = np.where((np.arange(w) // int(rng.integers(6, 14))) % 2 == 0, 1.0, 0.0)[None, :, None]
+        c0, c1 = rng.uniform(40, 220, 3), np.full(3, rng.uniform(200, 240))
+        img[top:top + ah] = (stripe * c0 + (1 - stripe) * c1) * np.linspace(1.0, 0.7, ah)[:, None, None]
+        top += ah + 1
+    frame = np.full(3, rng.choice([30.0, 60.0, 200.0, 110.0]))
+    x0, x1, y1 = pier, w - pier, h - riser
+    door_w = int(rng.uniform(0.16, 0.22) * w)
+    door_x = int(rng.choice([x0 + 2, (w - door_w) // 2, x1 - door_w - 2]))
+    if rng.random() < 1 / 8:  # shuttered: a roller shutter over the whole opening
+        ribs = 0.85 + 0.15 * np.sin(np.arange(h - top) * 2 * np.pi / 4.0)[:, None, None]
+        img[top:h, x0:x1] = rng.uniform(120, 190) * ribs
+        img[top:top + 4, x0:x1] *= 0.6  # the shutter box
+        return img, glow
+    img[top:y1, x0:x1] = frame
+    img[y1:h, x0:x1] *= 0.7  # stall riser
+    panes = int(rng.integers(1, 4))
+    for a, b in ((x0 + 3, door_x - 3), (door_x + door_w + 3, x1 - 3)):
+        if b - a < 8:
+            continue
+        img[top + 3:y1 - 2, a:b] = _glass(rng, y1 - 2 - top - 3, b - a, night)
+        glow[top + 3:y1 - 2, a:b] = True
+        for k in range(1, panes):  # mullions
+            xm = a + k * (b - a) // panes
+            img[top + 3:y1 - 2, xm - 1:xm + 1] = frame
+    dt = h - int(0.62 * h)  # the door is about 2.2 m of a 3.5 m floor
+    img[top:h, door_x - 2:door_x + door_w + 2] = frame
+    if rng.random() < 0.7:  # glazed door with a transom above and a push bar
+        if dt - top > 12:
+            img[top + 3:dt - 3, door_x:door_x + door_w] = _glass(rng, dt - 3 - top - 3, door_w, night)
+        img[dt:h - 4, door_x + 3:door_x + door_w - 3] = _glass(rng, h - 4 - dt, door_w - 6, night)
+        glow[top + 3:h - 4, door_x:door_x + door_w] = True
+        img[dt + (h - dt) // 2:dt + (h - dt) // 2 + 2, door_x + 4:door_x + door_w - 4] = 200
+    else:  # solid door
+        img[dt:h, door_x:door_x + door_w] = rng.uniform(40, 150, 3)
+        img[dt + 4:h - 4, door_x + 4:door_x + door_w - 4] *= 0.85
+    return img, glow
+
+
+def _shopfront(name: str, rng: np.random.Generator) -> np.ndarray:
+    """SHOP_UNITS shops side by side, a floor high, each drawn on its own; at night (name ending in NIGHT) the shop
+    windows and the lit letters glow and the rest is dark."""
+    night = name.endswith(NIGHT)
+    shops = [_shop(rng, night) for _ in range(SHOP_UNITS)]
+    img, glow = np.concatenate([s[0] for s in shops], 1), np.concatenate([s[1] for s in shops], 1)
+    img = img * np.linspace(1.0, 0.85, SHOP_H)[:, None, None]  # grime towards the pavement
+    if night:
+        img = np.where(glow[..., None], img, img * 0.1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _door_house(name: str, rng: np.random.Generator) -> np.ndarray:
+    """A house's front door in its frame (1.1 m by 2.2 m, light: the geom's rgba paints it): raised panels, or a
+    glazed top, with a handle and a worn kick plate."""
+    h, w = 128, 64
+    img = np.full((h, w, 3), 225.0) * (1 + rng.normal(0, 0.02, (h, w, 1)))
+    img[:, :5] = img[:, -5:] = img[:4] = 250.0  # frame
+    img[:, 5:7] *= 0.6  # the frame's inner shadow
+    rows, cols = [(10, 50), (56, 86), (92, 120)], [(12, 30), (34, 52)]
+    glazed = rng.random() < 0.4
+    for r, (y0, y1) in enumerate(rows):
+        for x0, x1 in cols:
+            if glazed and r == 0:
+                sky = np.linspace(1.3, 0.8, y1 - y0)[:, None, None]  # the sky's reflection, brighter at the top
+                img[y0:y1, x0:x1] = np.array([110, 95, 80]) * rng.uniform(0.5, 1.0) * sky
+                continue
+            img[y0:y0 + 2, x0:x1] *= 0.7  # raised panel: shadow above, light below
+            img[y1 - 2:y1, x0:x1] *= 1.1
+            img[y0:y1, x0:x0 + 2] *= 0.8
+    img[68:74, 50:55] = (60, 110, 150) if rng.random() < 0.5 else (50, 50, 50)  # brass or black handle
+    img[h - 10:] *= 0.8
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _door_industrial(name: str, rng: np.random.Generator) -> np.ndarray:
+    """A loading door in its steel frame (light: the geom's rgba paints it): a roller shutter's fine ribs, or a
+    sectional door's panels with a row of windows; hazard stripes on the jambs sometimes, dirt near the ground."""
+    n = 192
+    y = np.arange(n, dtype=np.float32)[:, None]
+    if rng.random() < 0.5:
+        g = 205 + 18 * np.sin(y * 2 * np.pi / rng.uniform(4.0, 6.0))
+    else:
+        sec = n // int(rng.integers(4, 7))
+        g = np.where(y % sec < 2, 150.0, 215.0) + 8 * np.sin(y * 2 * np.pi / 8.0)
+    stain = np.exp(_field(rng, n, n, [(3, 3), (12, 12)], [0.05, 0.04]))
+    img = np.repeat((np.broadcast_to(g, (n, n)) * stain)[..., None], 3, -1)
+    if rng.random() < 0.4:  # windows in the second section
+        for x in range(24, n - 24, 36):
+            img[38:54, x:x + 24] = (70, 60, 50)
+    img *= np.linspace(1.0, 0.75, n)[:, None, None] ** 2  # dirt and tyre marks near the floor
+    img[:, :10] = img[:, -10:] = img[:8] = 95.0  # steel frame
+    if rng.random() < 0.5:  # hazard stripes on the jambs
+        diag = ((np.arange(n)[:, None] + np.arange(10)[None, :]) // 10) % 2 == 0
+        for sl in (slice(0, 10), slice(n - 10, n)):
+            img[n // 2:, sl] = np.where(diag[n // 2:, :, None], (20, 190, 235), (25, 25, 25))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 def _grass(name: str, rng: np.random.Generator) -> np.ndarray:
     n = 256
     g = _noise(rng, n, (4, 16, 64, 128), (0.3, 0.3, 0.2, 0.2))
@@ -464,11 +637,9 @@ def _sign(name: str, rng: np.random.Generator) -> np.ndarray:
     return img
 
 
-def _trafficlight(name: str, rng: np.random.Generator) -> np.ndarray:
-    img = np.full((96, 32, 3), 30, np.uint8)
-    for k, c in enumerate([(40, 40, 230), (40, 200, 230), (80, 220, 60)]):
-        cv2.circle(img, (16, 16 + 32 * k), 11, c if k != 1 else (30, 70, 80), -1)
-    return img
+def _signal(name: str, rng: np.random.Generator) -> np.ndarray:
+    """A traffic-light lamp's lens: flat white, so the geom's rgba (written by the driver) is its colour."""
+    return np.full((4, 4, 3), 255, np.uint8)
 
 
 def _roof(name: str, rng: np.random.Generator) -> np.ndarray:
@@ -478,16 +649,15 @@ def _roof(name: str, rng: np.random.Generator) -> np.ndarray:
     return _gray(g)
 
 
-
-
 FACADES = ("facade_brick", "facade_office", "facade_concrete", "facade_house", "facade_industrial")
+LIT_AT_NIGHT = (*FACADES, "shopfront")  # textures with a NIGHT look (windows lit), glowing when the weather lights them
 
 # kind -> (generator(name, rng), uniform): uniform textures are world-scaled (flat surfaces), others per face.
 TEXTURES = {
     "road": (_road, True),
     "asphalt": (_plain_asphalt, True),
-    "line_solid": (lambda n, r: _line(r, False), True),
-    "line_dashed": (lambda n, r: _line(r, True), True),
+    "line_solid": (_line, True),
+    "line_dashed": (_line, True),
     "crosswalk": (_crosswalk, True),
     "sidewalk": (_sidewalk, True),
     "kerb": (_kerb, True),
@@ -505,13 +675,22 @@ TEXTURES = {
     "tyre": (_tyre, False),
     "person": (_person, False),
     "roof": (_roof, True),
-    "trafficlight": (_trafficlight, False),
+    "signal": (_signal, False),
     "sign_stop": (_sign, False),
     "sign_limit": (_sign, False),
     "sign_yield": (_sign, False),
     "sign_arrow": (_sign, False),
+    "shopfront": (_shopfront, False),
+    "door_house": (_door_house, False),
+    "door_industrial": (_door_industrial, False),
     **{f: (_facade, False) for f in FACADES},
 }
+
+
+def tile_cells(name: str) -> tuple[int, int]:
+    """How many cells (bays x floors, shops x 1) one tile of texture ``name`` holds; (1, 1) for most."""
+    kind = kind_of(name)
+    return (CELLS, CELLS) if kind in FACADES else (SHOP_UNITS, 1) if kind == "shopfront" else (1, 1)
 
 
 def uniform(name: str) -> bool:
@@ -547,11 +726,11 @@ NIGHT_EMISSION = 1.0  # lit windows glow at their texture's colour, unlit by any
 
 
 def finish(tex: str, weather: dict) -> Finish:
-    """The one table of weather on materials: with ``lit_windows`` a facade takes its night texture and
-    glows; with ``wet`` > 0 (quantised to quarters, so a process makes few images) roads, sidewalks and
+    """The one table of weather on materials: with ``lit_windows`` a facade or shop front takes its night texture
+    and glows; with ``wet`` > 0 (quantised to quarters, so a process makes few images) roads, sidewalks and
     kerbs darken and turn specular; everything else is as in dry daylight."""
     kind = kind_of(tex)
-    if weather.get("lit_windows", False) and kind in FACADES:
+    if weather.get("lit_windows", False) and kind in LIT_AT_NIGHT:
         return Finish(tex + NIGHT, 0.0, DRY_SPECULAR, DRY_SHININESS, NIGHT_EMISSION)
     wet = round(4 * float(weather.get("wet", 0.0))) / 4
     if kind in WET_DARKEN and wet > 0:

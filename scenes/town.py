@@ -13,13 +13,23 @@ import numpy as np
 
 from scenes.classes import SemanticClass
 from scenes.layout import AREAS, MAP_SEEDS, PARK_W, Layout, Road, town_layout
-from scenes.textures import (ASPHALT_TILE_M, CELLS, FACADES, KERB_TILE_M, LINE_TILE_M, ROAD_TILE_M, hash_str, road_texture,
+from scenes.textures import (ASPHALT_TILE_M, KERB_TILE_M, LINE_TILE_M, ROAD_TILE_M, YELLOW, hash_str, road_texture, tile_cells,
                               uniform)
 
-__all__ = ["G", "Plan", "town_plan", "parked_cars", "car_geoms", "material_spec"]
+__all__ = ["G", "Plan", "town_plan", "parked_cars", "car_geoms", "material_spec", "SIGNAL_MATERIAL", "SIGNAL_ON",
+           "SIGNAL_OFF", "signalized", "stop_controlled", "crossing_at", "ZEBRA_AT_M", "ZEBRA_HALF_M"]
 
 ROAD_Z = 0.02  # top of the carriageway
 SIDEWALK_Z = 0.15
+KERB_HALF_M = 0.12  # half width of the kerb stone strip at the sidewalk's road edge
+ZEBRA_AT_M = 1.6  # a zebra's centre line this far past node_hw, out of the junction
+ZEBRA_HALF_M = 1.5  # half the zebra's width along the road
+PARKED_HALF_LEN_M = 2.5  # the longest parked car's half length (car_geoms)
+# Traffic-light lamps: geoms of this material glow at their rgba alone (flat white texture, emission 1), so the driver
+# switches a lamp by writing SIGNAL_ON[colour] or SIGNAL_OFF into model.geom_rgba. Plans draw every lamp OFF.
+SIGNAL_MATERIAL = "signal"
+SIGNAL_ON = {"red": (1.0, 0.12, 0.08, 1.0), "yellow": (1.0, 0.72, 0.05, 1.0), "green": (0.1, 1.0, 0.45, 1.0)}
+SIGNAL_OFF = (0.06, 0.06, 0.06, 1.0)
 
 
 @dataclass(frozen=True)
@@ -34,6 +44,7 @@ class G:
     rgba: tuple
     cls: int  # a SemanticClass
     roll: float = 0.0
+    tag: str = ""  # a unique name the driver finds the geom by (signal lamps, stop signs, crossings); "" for most
 
 
 @dataclass(frozen=True)
@@ -58,7 +69,8 @@ def _slot(xy, slots: int = SLOTS) -> int:
 
 def material_spec(mat: str) -> tuple[str, int, bool, tuple, float]:
     """Material name -> (texture, slot, texuniform, texrepeat, emission). Names: 'tex[#slot][|u x v]'; for a
-    facade u x v count bays and floors, of which its texture holds CELLS x CELLS."""
+    texture of cells (a facade's bays and floors, a shop front's shops) u x v count cells, of which the texture
+    holds :func:`scenes.textures.tile_cells`."""
     head, _, rep = mat.partition("|")
     tex, _, slot = head.partition("#")
     if rep:
@@ -67,9 +79,9 @@ def material_spec(mat: str) -> tuple[str, int, bool, tuple, float]:
     else:
         texrepeat = {"asphalt": (2 / ASPHALT_TILE_M,) * 2, "sidewalk": (0.25, 0.25), "grass": (0.2, 0.2), "dirt": (0.2, 0.2),
                      "water": (0.1, 0.1), "concrete": (0.5, 0.5), "roof": (0.5, 0.5)}.get(tex, (1.0, 1.0))
-    if tex in FACADES:
-        texrepeat = (texrepeat[0] / CELLS, texrepeat[1] / CELLS)
-    emission = 0.6 if tex == "trafficlight" else 0.0
+    cu, cv = tile_cells(tex)
+    texrepeat = (texrepeat[0] / cu, texrepeat[1] / cv)
+    emission = 1.0 if tex == SIGNAL_MATERIAL else 0.0
     return tex, int(slot or 0), uniform(tex), texrepeat, emission
 
 
@@ -118,20 +130,34 @@ def _yaw(t: np.ndarray) -> float:
     return float(np.arctan2(t[1], t[0]))
 
 
-def _strip(road: Road, s0: float, s1: float, offset: float, half_w: float, z_top: float, thick: float, mat: str,
-           rgba: tuple, cls: int, out: list[G], overlap: float = 0.0, alt: float = 0.0) -> None:
-    """Boxes covering the band [offset - half_w, offset + half_w] beside the centre line over [s0, s1]."""
-    cuts = [s0] + [c for c in road.cum[1:-1] if s0 < c < s1] + [s1]
-    for k in range(len(cuts) - 1):
-        a, b = cuts[k], cuts[k + 1]
-        if b - a < 0.2:
+def _band(pts: np.ndarray, offset: float, half_w: float, z_top: float, thick: float, mat: str, rgba: tuple, cls: int,
+          out: list[G], alt: float = 0.0) -> None:
+    """Boxes covering the band [offset - half_w, offset + half_w] (+ left) beside the polyline ``pts``, one per piece.
+    At each bend a box runs on to the mitre line of the band's outer edge there and stops at that of its inner edge,
+    so the outer side of the bend shows no wedge and the inner side no box pokes past the band; every other box
+    sits ``alt`` higher so the overlaps never z-fight."""
+    d = np.diff(pts, axis=0)
+    seg = np.linalg.norm(d, axis=1)
+    t = d / seg[:, None]
+    turn = np.arctan2(t[:-1, 0] * t[1:, 1] - t[:-1, 1] * t[1:, 0], (t[:-1] * t[1:]).sum(1))
+    reach = np.tan(np.abs(turn) / 2) * (half_w - np.sign(turn) * offset) + 0.01
+    ext = np.concatenate([[0.0], reach, [0.0]])  # how far each piece runs past its vertices
+    for k in range(len(seg)):
+        half = 0.5 * (seg[k] + ext[k] + ext[k + 1])
+        if half <= 0.0:
             continue
-        p, t = road.sample(0.5 * (a + b))
-        n = np.array([-t[1], t[0]])
-        c = p + n * offset
+        n = np.array([-t[k, 1], t[k, 0]])
+        c = pts[k] + t[k] * (half - ext[k]) + n * offset
         zt = z_top + (alt if k % 2 else 0.0)
-        out.append(G("box", (0.5 * (b - a) + overlap, half_w, thick / 2), (float(c[0]), float(c[1]), zt - thick / 2),
-                     _yaw(t), mat, rgba, cls))
+        out.append(G("box", (half, half_w, thick / 2), (float(c[0]), float(c[1]), zt - thick / 2), _yaw(t[k]), mat,
+                     rgba, cls))
+
+
+def _strip(road: Road, s0: float, s1: float, offset: float, half_w: float, z_top: float, thick: float, mat: str,
+           rgba: tuple, cls: int, out: list[G], alt: float = 0.0) -> None:
+    """Boxes covering the band [offset - half_w, offset + half_w] beside the centre line over [s0, s1]."""
+    cuts = [s0] + [c for c in road.cum[1:-1] if s0 + 0.2 < c < s1 - 0.2] + [s1]
+    _band(road.sample(np.array(cuts))[0], offset, half_w, z_top, thick, mat, rgba, cls, out, alt)
 
 
 # --- per-zone content ----------------------------------------------------------------------------------
@@ -143,12 +169,49 @@ BUILDING_COLOURS = {
     "suburb": [(1.0, 0.95, 0.85), (0.85, 0.9, 1.0), (0.95, 0.85, 0.85), (0.9, 1.0, 0.85), (1.0, 1.0, 1.0), (0.95, 0.9, 0.7)],
     "industrial": [(0.8, 0.82, 0.85), (0.75, 0.8, 0.75), (0.9, 0.85, 0.75), (0.7, 0.75, 0.85), (0.85, 0.7, 0.65)],
 }
-SIGNS = ("sign_stop", "sign_limit", "sign_yield", "sign_arrow")
+SIGNS = ("sign_limit", "sign_yield", "sign_arrow")  # drawn where no rule applies; stop signs stand where cars stop
 
 
-def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray, w: float, d: float, h: float,
-              out: list[G]) -> None:
-    """A block building of footprint w x d and height h at ``c`` facing along ``t``, styled for its zone."""
+FRONT_HALF_DEPTH = 0.05  # a shop front or door stands this far proud of the facade, half of it
+SHOP_UNIT_M = 6.0  # width of one shop of a downtown shop front
+DOOR_TEXTURE = {"suburb": "door_house", "industrial": "door_industrial"}
+DOOR_COLOURS = {
+    "suburb": [(0.55, 0.14, 0.12), (0.15, 0.32, 0.2), (0.15, 0.2, 0.42), (0.97, 0.97, 0.94), (0.5, 0.33, 0.2), (0.2, 0.2, 0.22)],
+    "industrial": [(0.9, 0.9, 0.9), (0.62, 0.64, 0.68), (0.3, 0.42, 0.62), (0.38, 0.52, 0.38), (0.78, 0.38, 0.26)],
+}
+
+
+def _street_front(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray, n: np.ndarray, w: float, d: float,
+                  floor_h: float, bays: int, slot: int, out: list[G]) -> None:
+    """What a passer-by sees at street level on the face towards the road (``n`` points away from it): downtown a
+    shop front over the whole ground floor (a shop every SHOP_UNIT_M, fascia, windows, doors), a suburban house's
+    front door between two of its ``bays`` (clear of the windows), an industrial unit's loading doors (two on a
+    wide one). Thin boxes just proud of the facade; the texture slot is the building's."""
+    face = c - n * (d / 2 + FRONT_HALF_DEPTH)
+    yaw = _yaw(t)
+    if zone == "downtown":
+        units = max(1, round(w / SHOP_UNIT_M))
+        out.append(G("box", (w / 2, FRONT_HALF_DEPTH, floor_h / 2), (float(face[0]), float(face[1]), floor_h / 2), yaw,
+                     f"shopfront#{slot}|{units}x1", (1, 1, 1, 1), SemanticClass.BUILDING))
+        return
+    colour = _rgba(rng, DOOR_COLOURS[zone][rng.integers(len(DOOR_COLOURS[zone]))], 0.04)
+    if zone == "suburb":
+        along = [w * (int(rng.integers(1, bays)) / bays - 0.5) if bays > 1 else 0.33 * w]
+        half = (0.55, 1.1)
+    else:
+        dw, dh = rng.uniform(3.5, 5.0), min(4.6, 0.72 * floor_h)
+        along = [rng.uniform(-1, 1) * max(0.0, w / 2 - dw / 2 - 1.5)] if w < 35 else [-w / 4, w / 4]
+        half = (dw / 2, dh / 2)
+    for a in along:
+        p = face + t * a
+        out.append(G("box", (half[0], FRONT_HALF_DEPTH, half[1]), (float(p[0]), float(p[1]), half[1]), yaw,
+                     f"{DOOR_TEXTURE[zone]}#{slot}", colour, SemanticClass.BUILDING))
+
+
+def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray, n: np.ndarray, w: float, d: float,
+              h: float, out: list[G]) -> None:
+    """A block building of footprint w x d and height h at ``c`` facing along ``t`` (``n`` away from the road), styled
+    for its zone, with its street front."""
     style = FACADE_STYLES[zone][rng.integers(len(FACADE_STYLES[zone]))]
     floor = {"downtown": 3.5, "suburb": 3.0, "industrial": 6.0}[zone]
     bay = {"facade_office": 3.0, "facade_brick": 3.5, "facade_concrete": 4.0, "facade_house": 4.0, "facade_industrial": 6.0}[style]
@@ -156,6 +219,7 @@ def _building(rng: np.random.Generator, zone: str, c: np.ndarray, t: np.ndarray,
     colour = _rgba(rng, BUILDING_COLOURS[zone][rng.integers(len(BUILDING_COLOURS[zone]))], 0.05)
     slot = _slot(c)
     out.append(G("box", (w / 2, d / 2, h / 2), (float(c[0]), float(c[1]), h / 2), _yaw(t), f"{style}#{slot}|{nu}x{nv}", colour, SemanticClass.BUILDING))
+    _street_front(rng, zone, c, t, n, w, d, h / nv, nu, slot, out)
     if zone == "suburb":  # gable roof: a box rolled 45 degrees about the ridge
         r = (d / 2 + 0.4) / np.sqrt(2)
         roof = _rgba(rng, [(0.55, 0.25, 0.2), (0.3, 0.3, 0.33), (0.45, 0.35, 0.3)][rng.integers(3)], 0.04)
@@ -191,16 +255,26 @@ def _streetlight(x: float, y: float, yaw_to_road: float, out: list[G]) -> None:
     out.append(G("box", (0.3, 0.16, 0.05), (x + 1.5 * dx, y + 1.5 * dy, 6.97), float(yaw_to_road), "lamp", (1, 1, 1, 1), SemanticClass.POLE))
 
 
-def _sign(rng: np.random.Generator, x: float, y: float, face_yaw: float, out: list[G], kind: str | None = None) -> None:
-    """A sign on a post; ``kind`` None draws one of SIGNS."""
+def _sign(rng: np.random.Generator, x: float, y: float, face_yaw: float, out: list[G], kind: str | None = None,
+          tag: str = "") -> None:
+    """A sign on a post; ``kind`` None draws one of SIGNS; ``tag`` names the sign's face."""
     kind = kind or SIGNS[rng.integers(len(SIGNS))]
     out.append(G("cylinder", (0.05, 1.3, 0), (x, y, 1.3), 0.0, "metal", (0.6, 0.6, 0.62, 1), SemanticClass.POLE))
-    out.append(G("box", (0.03, 0.4, 0.4), (x, y, 2.45), float(face_yaw), kind, (1, 1, 1, 1), SemanticClass.TRAFFICSIGN))
+    out.append(G("box", (0.03, 0.4, 0.4), (x, y, 2.45), float(face_yaw), kind, (1, 1, 1, 1), SemanticClass.TRAFFICSIGN, tag=tag))
 
 
-def _trafficlight(x: float, y: float, face_yaw: float, out: list[G]) -> None:
+LAMP_COLOURS = ("red", "yellow", "green")  # top to bottom
+
+
+def _trafficlight(x: float, y: float, face_yaw: float, tag: str, out: list[G]) -> None:
+    """A pole, a dark housing facing ``face_yaw`` and three round lamps on its face (red top, green bottom), each
+    tagged ``{tag}/{colour}`` and drawn OFF; the driver lights them."""
     out.append(G("cylinder", (0.09, 2.0, 0), (x, y, 2.0), 0.0, "metal", (0.25, 0.27, 0.3, 1), SemanticClass.POLE))
-    out.append(G("box", (0.15, 0.2, 0.55), (x, y, 4.5), float(face_yaw), "trafficlight", (1, 1, 1, 1), SemanticClass.TRAFFICLIGHT))
+    out.append(G("box", (0.15, 0.2, 0.55), (x, y, 4.5), float(face_yaw), "metal", (0.12, 0.12, 0.13, 1), SemanticClass.TRAFFICLIGHT))
+    fx, fy = x + 0.15 * np.cos(face_yaw), y + 0.15 * np.sin(face_yaw)
+    for k, colour in enumerate(LAMP_COLOURS):
+        out.append(G("ellipsoid", (0.035, 0.13, 0.13), (float(fx), float(fy), 4.5 + 0.34 * (1 - k)), float(face_yaw),
+                     SIGNAL_MATERIAL, SIGNAL_OFF, SemanticClass.TRAFFICLIGHT, tag=f"{tag}/{colour}"))
 
 
 # --- roads and junctions ---------------------------------------------------------------------------
@@ -213,38 +287,44 @@ def _across(tex: str, slot: int, tile_m: float, half_w: float) -> str:
     return f"{tex}#{slot}|{2 / tile_m:.6g}x{1 / half_w:.6g}"
 
 
-def _carriageway(r: Road, s0: float, s1: float, ov: float, out: list[G]) -> None:
+def _kerb_mat(slot: int) -> str:
+    return _across("kerb", slot, KERB_TILE_M, KERB_HALF_M)
+
+
+def _carriageway(r: Road, s0: float, s1: float, out: list[G]) -> None:
     """The asphalt between the junctions and its lines: centre, lane and (with parking or two lanes) edge lines.
     The asphalt's texture spans the carriageway's width, so its wheel tracks follow the lanes."""
     slot = _slot(r.pts[0], ROAD_SLOTS)
     road = _across(road_texture(r.lanes, r.lane_w, r.park), slot, ROAD_TILE_M, r.half_w)
-    _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, road, (1, 1, 1, 1), SemanticClass.ROAD, out, ov, 0.001)
-    white, yellow = (0.95, 0.95, 0.95, 1), (0.95, 0.78, 0.25, 1)
+    _strip(r, s0, s1, 0.0, r.half_w, ROAD_Z, 0.02, road, (1, 1, 1, 1), SemanticClass.ROAD, out, 0.001)
     lz = ROAD_Z + 0.004
-    line = SemanticClass.ROADLINE
-    dashed, solid = _across("line_dashed", slot, LINE_TILE_M, 0.07), _across("line_solid", slot, LINE_TILE_M, 0.07)
+    paint = lambda o, hw, tex: _strip(r, s0, s1, o, hw, lz, 0.004, _across(tex, slot, LINE_TILE_M, hw), (1, 1, 1, 1),
+                                      SemanticClass.ROADLINE, out)  # the colour is in the texture (YELLOW)
     if r.lanes == 1:
-        _strip(r, s0, s1, 0.0, 0.07, lz, 0.004, dashed, white if r.zone == "suburb" else yellow, line, out, ov)
+        paint(0.0, 0.07, "line_dashed" if r.zone == "suburb" else "line_dashed" + YELLOW)
     else:
         for o in (-0.15, 0.15):
-            _strip(r, s0, s1, o, 0.06, lz, 0.004, _across("line_solid", slot, LINE_TILE_M, 0.06), yellow, line, out, ov)
+            paint(o, 0.06, "line_solid" + YELLOW)
         for o in (-r.lane_w, r.lane_w):
-            _strip(r, s0, s1, o, 0.07, lz, 0.004, dashed, white, line, out, ov)
+            paint(o, 0.07, "line_dashed")
     if r.park or r.lanes > 1:
         for o in (-r.drive_hw + 0.1, r.drive_hw - 0.1):
-            _strip(r, s0, s1, o, 0.07, lz, 0.004, solid, white, line, out, ov)
+            paint(o, 0.07, "line_solid")
 
 
-def _sidewalks(r: Road, s0: float, s1: float, ov: float, out: list[G], sidewalks: Sidewalks) -> None:
-    """Both sidewalks and curbs, a metre past the junctions, and a pedestrian walk along the middle of each."""
+def _sidewalks(L: Layout, k: int, s0: float, s1: float, out: list[G], sidewalks: Sidewalks) -> None:
+    """Both sidewalks and curbs, into the junctions up to where the corners take over (layout.walk_start), and a
+    pedestrian walk along the middle of each."""
+    r = L.roads[k]
     lv = 0.004 * r.level
     for side in (-1, 1):
         o = side * (r.half_w + r.sidewalk_w / 2)
         slot = _slot(r.pts[0] * side)  # one slot per side
-        _strip(r, s0 - 1.0, s1 + 1.0, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, f"sidewalk#{slot}", (1, 1, 1, 1),
-               SemanticClass.SIDEWALK, out, ov)
-        _strip(r, s0 - 1.0, s1 + 1.0, side * (r.half_w + 0.12), 0.12, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv,
-               _across("kerb", slot, KERB_TILE_M, 0.12), (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, ov)
+        a, b = L.walk_start(k, r.a, side), r.length - L.walk_start(k, r.b, side)
+        _strip(r, a, b, o, r.sidewalk_w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, f"sidewalk#{slot}", (1, 1, 1, 1),
+               SemanticClass.SIDEWALK, out, 0.001)
+        _strip(r, a, b, side * (r.half_w + KERB_HALF_M), KERB_HALF_M, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv,
+               _kerb_mat(slot), (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, 0.001)
         pa, ta = r.sample(s0 + 2)
         pb, tb = r.sample(s1 - 2)
         n = np.array([-ta[1], ta[0]])
@@ -252,12 +332,32 @@ def _sidewalks(r: Road, s0: float, s1: float, ov: float, out: list[G], sidewalks
         sidewalks.append((pa + n * o, pb + nb * o))
 
 
-def _zebras(r: Road, s0: float, s1: float, out: list[G]) -> None:
-    """Zebra crossings at both ends, stripes across the road."""
-    for s in (s0 + 1.6, s1 - 1.6):
+def signalized(L: Layout, node: int) -> bool:
+    """A junction with traffic lights: three or more roads, not all of them suburban."""
+    roads = L.node_roads[node]
+    return len(roads) >= 3 and any(L.roads[k].zone != "suburb" for k in roads)
+
+
+def stop_controlled(L: Layout, node: int) -> bool:
+    """A suburban junction of three or more roads: a stop sign on every approach."""
+    return len(L.node_roads[node]) >= 3 and not signalized(L, node)
+
+
+def crossing_at(L: Layout, k: int, node: int) -> bool:
+    """Whether road ``k`` has a zebra crossing at its end at ``node``: downtown roads and signalized approaches."""
+    return L.roads[k].zone == "downtown" or signalized(L, node)
+
+
+def _zebras(L: Layout, k: int, s0: float, s1: float, out: list[G]) -> None:
+    """Zebra crossings across road ``k`` at each end that :func:`crossing_at` picks, tagged crossing/{node}/{road};
+    stripes across the driving lanes (pedestrians walk the crossing curb to curb)."""
+    r = L.roads[k]
+    for node, s in ((r.a, s0 + ZEBRA_AT_M), (r.b, s1 - ZEBRA_AT_M)):
+        if not crossing_at(L, k, node):
+            continue
         p, t = r.sample(s)
-        out.append(G("box", (r.drive_hw, 1.5, 0.002), (float(p[0]), float(p[1]), ROAD_Z + 0.003), _yaw(t) + np.pi / 2,
-                     f"crosswalk#{_slot(p)}|0.5x0.5", (1, 1, 1, 1), SemanticClass.ROADLINE))
+        out.append(G("box", (r.drive_hw, ZEBRA_HALF_M, 0.002), (float(p[0]), float(p[1]), ROAD_Z + 0.003), _yaw(t) + np.pi / 2,
+                     f"crosswalk#{_slot(p)}|0.5x0.5", (1, 1, 1, 1), SemanticClass.ROADLINE, tag=f"crossing/{node}/{k}"))
 
 
 def _junctions(L: Layout, out: list[G], occ: _Occupancy) -> None:
@@ -271,16 +371,31 @@ def _junctions(L: Layout, out: list[G], occ: _Occupancy) -> None:
         occ.stamp_poly(_rect(p, t, hw, hw))
 
 
+def _corner_walks(L: Layout, out: list[G]) -> None:
+    """The sidewalk round every junction corner (layout.corners): sidewalk and kerb boxes beside the corner's kerb
+    line, on the side away from the carriageway, as wide as the wider of the two sidewalks they join. They sit
+    between the two roads' sidewalk levels, so they never z-fight with either."""
+    for c in L.corners:
+        ra, rb = L.roads[c.road_a], L.roads[c.road_b]
+        lv = 0.004 * max(ra.level, rb.level) + 0.002
+        slot = _slot(c.kerb[0])
+        w = max(ra.sidewalk_w, rb.sidewalk_w)
+        _band(c.kerb, -w / 2, w / 2, SIDEWALK_Z + lv, SIDEWALK_Z + lv, f"sidewalk#{slot}",
+              (1, 1, 1, 1), SemanticClass.SIDEWALK, out, 0.001)
+        _band(c.kerb, -KERB_HALF_M, KERB_HALF_M, SIDEWALK_Z + 0.03 + lv, SIDEWALK_Z + 0.03 + lv, _kerb_mat(slot),
+              (0.85, 0.85, 0.85, 1), SemanticClass.SIDEWALK, out, 0.001)
+
+
 def _roads(L: Layout, out: list[G], occ: _Occupancy, sidewalks: Sidewalks) -> None:
-    """Carriageways, lane lines, sidewalks, curbs and zebra crossings of every road, and the junction patches."""
-    for r in L.roads:
+    """Carriageways, lane lines, sidewalks, curbs and zebra crossings of every road, the sidewalk corners and the
+    junction patches."""
+    for k, r in enumerate(L.roads):
         s0, s1 = L.node_hw[r.a], r.length - L.node_hw[r.b]
-        ov = 0.35 if len(r.pts) > 2 else 0.0  # curved roads: overlap the boxes so the bends show no gaps
-        _carriageway(r, s0, s1, ov, out)
-        _sidewalks(r, s0, s1, ov, out, sidewalks)
-        if r.zone == "downtown":
-            _zebras(r, s0, s1, out)
+        _carriageway(r, s0, s1, out)
+        _sidewalks(L, k, s0, s1, out, sidewalks)
+        _zebras(L, k, s0, s1, out)
         occ.stamp_line(r.pts, 2 * (r.half_w + r.sidewalk_w))
+    _corner_walks(L, out)
     _junctions(L, out, occ)
 
 
@@ -382,7 +497,7 @@ def _buildings(rng: np.random.Generator, kerb: _Kerb, out: list[G], occ: _Occupa
             s += 2.0
             continue
         occ.stamp_poly(_rect(c, t, w / 2 + 0.3, d / 2 + 0.3))
-        _building(rng, zone, c, t, w, d, h, out)
+        _building(rng, zone, c, t, n, w, d, h, out)
         lot = _Lot(w, d, sb, gap, p, t, n, c)
         if zone == "suburb":
             _yard(rng, kerb, lot, out, occ, parking)
@@ -435,30 +550,36 @@ def _guardrail(rng: np.random.Generator, kerb: _Kerb, out: list[G]) -> None:
                SemanticClass.GUARDRAIL, out)
 
 
-def _curb_parking(kerb: _Kerb, parking: Parking) -> None:
-    """Slots every 6.5 m in the parking lane, cars facing the traffic of their side."""
-    s = kerb.s0 + 4
-    while s < kerb.s1 - 4:
+def _curb_parking(kerb: _Kerb, parking: Parking, zebra_a: bool, zebra_b: bool) -> None:
+    """Slots every 6.5 m in the parking lane, cars facing the traffic of their side; at an end with a zebra
+    (``zebra_a``, ``zebra_b``: at node a, b) the slots keep the longest parked car clear of its walkway."""
+    clear = ZEBRA_AT_M + ZEBRA_HALF_M + PARKED_HALF_LEN_M + 0.1
+    s = kerb.s0 + (clear if zebra_a else 4.0)
+    while s < kerb.s1 - (clear if zebra_b else 4.0):
         p, t, n = kerb.at(s)
         c = p + n * (kerb.road.drive_hw + PARK_W / 2)
         parking.append((c[0], c[1], _yaw(t * kerb.side)))
         s += 6.5
 
 
-def _junction_signs(L: Layout, r: Road, s0: float, s1: float, rng: np.random.Generator, out: list[G]) -> None:
-    """A traffic light or a sign where road ``r`` meets each of its nodes, on the right of arriving traffic."""
+def _junction_signs(L: Layout, k: int, s0: float, s1: float, rng: np.random.Generator, out: list[G]) -> None:
+    """What stands where road ``k`` meets each of its nodes, on the right of arriving traffic: a light head
+    (signal/{node}/{road}) at a signalized junction, a stop sign (stop/{node}/{road}) at a stop-controlled one,
+    elsewhere perhaps a sign with no rule."""
+    r = L.roads[k]
     for end, node in ((0, r.a), (1, r.b)):
-        deg = len(L.node_roads[node])
         s = s0 - 0.5 if end == 0 else s1 + 0.5
         p, t = r.sample(s)
         arrive = -t if end == 0 else t  # direction of traffic arriving at the node on its right lane
         right = np.array([arrive[1], -arrive[0]])
         q = p + right * (r.half_w + r.sidewalk_w - 0.5)
         face = _yaw(-arrive)
-        if deg >= 3 and r.zone != "suburb" and (end + node) % 2 == 0:
-            _trafficlight(float(q[0]), float(q[1]), face, out)
+        if signalized(L, node):
+            _trafficlight(float(q[0]), float(q[1]), face, f"signal/{node}/{k}", out)
+        elif stop_controlled(L, node):
+            _sign(rng, float(q[0]), float(q[1]), face, out, "sign_stop", f"stop/{node}/{k}")
         elif rng.random() < 0.55:
-            _sign(rng, float(q[0]), float(q[1]), face, out, "sign_stop" if r.zone == "suburb" and deg >= 3 else None)
+            _sign(rng, float(q[0]), float(q[1]), face, out)
 
 
 def _frontage(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy, parking: Parking) -> None:
@@ -468,7 +589,7 @@ def _frontage(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy
     road's junction signs) because they share the map's random stream: reordering them would move
     everything drawn after.
     """
-    for r in L.roads:
+    for k, r in enumerate(L.roads):
         s0, s1 = L.node_hw[r.a], r.length - L.node_hw[r.b]
         for side in (-1, 1):
             kerb = _Kerb(r, side, s0, s1)
@@ -477,8 +598,8 @@ def _frontage(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy
             if r.zone == "industrial" and r.lanes > 1 and rng.random() < 0.5:  # guardrail along an arterial
                 _guardrail(rng, kerb, out)
             if r.park:
-                _curb_parking(kerb, parking)
-        _junction_signs(L, r, s0, s1, rng, out)
+                _curb_parking(kerb, parking, crossing_at(L, k, r.a), crossing_at(L, k, r.b))
+        _junction_signs(L, k, s0, s1, rng, out)
 
 
 def _fill(L: Layout, rng: np.random.Generator, out: list[G], occ: _Occupancy) -> None:
@@ -542,7 +663,7 @@ CAR_COLOURS = [(0.9, 0.9, 0.9), (0.15, 0.15, 0.17), (0.7, 0.1, 0.1), (0.15, 0.25
 
 def car_geoms(rng: np.random.Generator, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> list[G]:
     """A low-poly car (body, cabin, two wheel axles) centred at (x, y) on the ground, facing yaw."""
-    L = rng.uniform(2.0, 2.5)
+    L = rng.uniform(2.0, PARKED_HALF_LEN_M)
     W = rng.uniform(0.85, 0.95)
     colour = CAR_COLOURS[rng.integers(len(CAR_COLOURS))]
     colour = (*colour, 1.0)

@@ -3,6 +3,7 @@ either makes a valid configuration or stops with one ConfigError naming the opti
 
 import math
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from hypothesis import given, settings
@@ -20,8 +21,8 @@ ANY_FLOAT = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.sampled
 ANY_INT = st.one_of(st.integers(), st.integers(min_value=-(10**30), max_value=10**30), st.sampled_from([0, 8, 500, 1000]))
 ANY_NUMBER = st.one_of(ANY_FLOAT, ANY_INT)
 
-RENDER_FIELDS = {"seconds": ANY_NUMBER, "lead_in_s": ANY_NUMBER, "width": ANY_NUMBER, "height": ANY_NUMBER,
-                 "hfov_deg": ANY_NUMBER, "rate_hz": ANY_NUMBER, "label_rate_hz": ANY_NUMBER, "physics_rate_hz": ANY_NUMBER,
+RENDER_FIELDS = {"seconds": ANY_NUMBER, "lead_in_s": ANY_NUMBER, "lead_in_spread_s": ANY_NUMBER, "width": ANY_NUMBER,
+                 "height": ANY_NUMBER, "hfov_deg": ANY_NUMBER, "rate_hz": ANY_NUMBER, "label_rate_hz": ANY_NUMBER, "physics_rate_hz": ANY_NUMBER,
                  "max_depth_m": ANY_NUMBER, "view_distance_m": st.one_of(st.none(), ANY_NUMBER), "min_pixel_radius": ANY_NUMBER,
                  "far_pixel_radius": ANY_NUMBER, "supersample": ANY_NUMBER, "shadows": st.one_of(st.booleans(), ANY_NUMBER)}
 CONVERT_FIELDS = {"threshold_range": st.tuples(ANY_NUMBER, ANY_NUMBER), "refractory_us": ANY_NUMBER, "log_eps": ANY_NUMBER,
@@ -42,6 +43,8 @@ def test_render_config_is_valid_or_a_config_error(values):
     assert 1 <= config.n_labels <= config.n_frames <= config.n_vehicle
     assert 8 <= config.width <= 4096 and 8 <= config.height <= 4096 and config.camera().width == config.width
     assert math.isfinite(config.lead_in_s) and config.n_lead_in <= 600 * config.physics_rate_hz
+    spread_steps = config.lead_in_spread_s * config.physics_rate_hz
+    assert config.n_lead_in <= config.lead_in_steps(MAX_MASTER_SEED) <= config.n_lead_in + spread_steps + 1
     assert RenderConfig.from_dict(config.to_dict()) == config
 
 
@@ -80,6 +83,17 @@ def test_master_seed_range(value):
     assert check_master_seed(MAX_MASTER_SEED) == MAX_MASTER_SEED
 
 
+def test_lead_in_draw_is_per_sequence_seed_and_fills_the_spread():
+    config = RenderConfig(lead_in_s=3.0, lead_in_spread_s=30.0)
+    steps = np.array([config.lead_in_steps(seed) for seed in range(2000)])
+    assert steps.min() >= 3000 and steps.max() <= 33000
+    assert np.histogram(steps, bins=10, range=(3000, 33000))[0].min() > 150  # uniform over the spread
+    assert RenderConfig(lead_in_s=3.0, lead_in_spread_s=30.0).lead_in_steps(5) == steps[5] != steps[6]  # per seed, repeatable
+    assert RenderConfig(lead_in_s=3.0, lead_in_spread_s=0.0).lead_in_steps(5) == config.n_lead_in == 3000
+    # its own stream: the same fraction of the spread at any spread, whatever else the seed draws
+    assert RenderConfig(lead_in_s=0.0, lead_in_spread_s=60.0).lead_in_steps(5) == pytest.approx(2 * (steps[5] - 3000), abs=1)
+
+
 # --- the commands: the option as typed, exit status 2, nothing written
 
 RENDER_CASES = [
@@ -88,6 +102,9 @@ RENDER_CASES = [
     (["--seconds", "1e300"], "--seconds must be a number in (0, 3600] s"),
     (["--lead-in", "inf"], "--lead-in must be a number in [0, 600] s, got inf"),
     (["--lead-in", "-1"], "--lead-in must be a number in [0, 600] s"),
+    (["--lead-in-spread", "inf"], "--lead-in-spread must be a number in [0, 600] s, got inf"),
+    (["--lead-in-spread", "-1"], "--lead-in-spread must be a number in [0, 600] s"),
+    (["--lead-in-spread", "nan"], "--lead-in-spread must be a number in [0, 600] s, got nan"),
     (["--resolution", "9000x256"], "--resolution must be WIDTHxHEIGHT, each a whole number in [8, 4096]"),
     (["--resolution", "7x32"], "--resolution must be WIDTHxHEIGHT, each a whole number in [8, 4096]"),
     (["--resolution", "64x32x2"], "expected WIDTHxHEIGHT"),

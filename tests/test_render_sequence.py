@@ -17,12 +17,14 @@ import eventsim
 import scenes
 from eventsim.cli import main
 from eventsim.errors import FormatError
+from eventsim.formats.render_zarr import open_actors
+from scenes.actors import PED_ID_BASE, ActorClass
 
 pytestmark = needs_gl
 
 SMALL = ["--resolution", "64x32", "--seconds", "0.2"]
 ARRAYS = ["intensity", "t_us", "rgb", "depth", "semantic", "label_t_us", "vehicle/t_us", "vehicle/position",
-          "vehicle/quat_wxyz", "vehicle/speed", "vehicle/steer", "vehicle/throttle", "vehicle/brake"]
+          "vehicle/quat_wxyz", "vehicle/speed", "vehicle/steer", "vehicle/throttle", "vehicle/brake", "actors/id", "actors/pose"]
 
 
 def _render(out: Path, *args: str) -> None:
@@ -65,11 +67,35 @@ def test_clocks_and_shapes(town1):
     assert np.any(g["intensity"][0] != g["intensity"][-1])
 
 
+def test_actor_tracks_are_recorded_at_the_vehicle_rate(town1):
+    g = eventsim.open_render(town1 / "town01/seq_0000/render.zarr")
+    tracks = open_actors(g)
+    cars = tracks.kind == ActorClass.CAR
+    assert cars.any() and (~cars).any()  # a downtown town has traffic and pedestrians
+    np.testing.assert_array_equal(tracks.ids[cars], np.arange(cars.sum()))
+    np.testing.assert_array_equal(tracks.ids[~cars], PED_ID_BASE + np.arange((~cars).sum()))
+    pose = tracks.pose[:]
+    assert pose.shape == (200, len(tracks.ids), 4)  # one row per vehicle step
+    step = np.linalg.norm(np.diff(pose[..., :2], axis=0), axis=-1)  # (199, A) metres per millisecond
+    assert step.max() < 0.03  # nobody jumps, none faster than 30 m/s
+    assert step[:, cars].sum(axis=0).max() > 0.5  # some traffic drives in 0.2 s
+    # the pose at every step, not at the last decision: a moving actor moves in each millisecond of
+    # a 10 ms window (a 100 Hz staircase moves in one of ten); a start or stop inside a window may not
+    window = step[:190].reshape(19, 10, -1)
+    moving = window.sum(axis=1) > 1e-3
+    assert moving[:, ~cars].any()
+    every_step = window.min(axis=1) > 0
+    assert every_step[moving].mean() > 0.9, f"cars {every_step[:, cars][moving[:, cars]].mean():.2f}, pedestrians {every_step[:, ~cars][moving[:, ~cars]].mean():.2f}"
+
+
 def test_lead_in_is_the_unrecorded_start_of_the_same_drive(town1, tmp_path):
     g = eventsim.open_render(town1 / "town01/seq_0000/render.zarr")
     assert g.attrs["config"]["lead_in_s"] == 3.0 and g["vehicle/speed"][0] > 2.0  # already driving at t = 0
-    _render(tmp_path / "rest", "--town", "1", "--lead-in", "0", "--seconds", "0.4")
-    _render(tmp_path / "clip", "--town", "1", "--lead-in", "0.2", "--seconds", "0.2")
+    spread = g.attrs["config"]["lead_in_spread_s"]
+    assert 3.0 <= g.attrs["lead_in_s"] <= 3.0 + spread  # the drawn lead-in, recorded
+    fixed = ("--lead-in-spread", "0")
+    _render(tmp_path / "rest", "--town", "1", "--lead-in", "0", "--seconds", "0.4", *fixed)
+    _render(tmp_path / "clip", "--town", "1", "--lead-in", "0.2", "--seconds", "0.2", *fixed)
     rest = eventsim.open_render(tmp_path / "rest/town01/seq_0000/render.zarr")
     clip = eventsim.open_render(tmp_path / "clip/town01/seq_0000/render.zarr")
     assert rest["vehicle/speed"][0] == 0.0
@@ -77,8 +103,9 @@ def test_lead_in_is_the_unrecorded_start_of_the_same_drive(town1, tmp_path):
     for name in ("vehicle/position", "vehicle/speed"):
         np.testing.assert_array_equal(clip[name][:], rest[name][200:])
     np.testing.assert_array_equal(clip["intensity"][:], rest["intensity"][100:])
-    # the z-buffer read back differs in the last bits between GL contexts with different histories
-    np.testing.assert_allclose(clip["depth"][:], rest["depth"][5:], rtol=1e-6)
+    # the z-buffer read back differs in its last bits between GL contexts with different histories (seen: 2.7e-6
+    # relative at 172 m)
+    np.testing.assert_allclose(clip["depth"][:], rest["depth"][5:], rtol=1e-5)
 
 
 def test_manifest_lists_every_sequence_with_digest(town1):

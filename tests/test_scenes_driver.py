@@ -1,24 +1,30 @@
-"""The ego car follows its route on every town: on the road, upright, varying speed, stops, turns; deterministic."""
+"""The ego car follows its route on every town: on the road, upright, varying speed, stops, turns; deterministic.
+Mocap bodies and lamps move only when sync_visuals() is called; a run is the same with or without it."""
 
 import mujoco
 import numpy as np
 import pytest
 
 import scenes
+from scenes.driver import EGO_START_M
+from scenes.pedestrians import LIMBS
+from scenes.traffic import DS
 
 CAM = scenes.CameraConfig()
 AREAS = [(1, None), (2, None), (3, None), (5, "val"), (5, "test")]
 SECONDS = 32.0
 
 
-def _drive(town, split, seed, seconds, every=100):
-    sc = scenes.build_scene(town, seed=seed, camera=CAM, split=split)
+def _drive(town, split, seed, seconds, every=100, sync=False, visual=True):
+    sc = scenes.build_scene(town, seed=seed, camera=CAM, split=split, visual=visual)
     m = sc.compile()
     d = mujoco.MjData(m)
     drv = sc.make_driver(m, d, np.random.default_rng(seed))
     rows = []
     for i in range(int(round(seconds / m.opt.timestep))):
         drv.step()
+        if sync and i % 2 == 0:
+            drv.sync_visuals()
         if i % every == 0:
             st = drv.vehicle_state()
             rows.append(np.r_[d.time, st["position"], st["quat_wxyz"], st["lin_vel"], st["ang_vel"], st["speed"], st["steer"],
@@ -70,22 +76,26 @@ def test_varied_speed_stops_and_turns(run):
     assert rows[:, 16].max() > 0.5 and rows[:, 17].max() > 0.5  # throttle and brake both used
 
 
-def test_traffic_and_pedestrians_move(run):
+def test_traffic_and_pedestrians_move_when_synced(run):
     sc, m, d, drv, _ = run
-    assert m.nmocap == sc.meta["n_traffic"] + sc.meta["n_pedestrians"]
-    assert (np.abs(d.mocap_pos[:, 2]) < 1.0).all()  # all placed in the world (not parked at z=-50)
+    assert m.nmocap == sc.meta["n_traffic"] + (1 + len(LIMBS)) * sc.meta["n_pedestrians"]
+    drv.sync_visuals()
+    assert (np.abs(d.mocap_pos[:, 2]) < 3.0).all()  # all placed in the world (not parked at z=-50)
     before = d.mocap_pos.copy()
-    for _ in range(500):
+    for _ in range(2000):
         drv.step()
+    assert np.array_equal(d.mocap_pos, before), "step() wrote mocap poses (only sync_visuals may)"
+    drv.sync_visuals()
     moved = np.linalg.norm(d.mocap_pos - before, axis=1) > 0.2
-    assert moved.sum() >= 0.5 * m.nmocap
+    n_cars = sc.meta["n_traffic"]
+    assert moved[:n_cars].mean() >= 0.3 and moved[n_cars:].mean() >= 0.3
 
 
 def test_reset_restores_start(run):
     sc, m, d, drv, rows = run
     drv.reset()
     assert d.time == 0.0
-    assert np.allclose(drv.vehicle_state()["position"][:2], sc._plan.ego.xy[0])
+    assert np.allclose(drv.vehicle_state()["position"][:2], sc._plan.ego.xy[int(EGO_START_M / DS)])
 
 
 def test_physics_step_cost():
@@ -103,9 +113,16 @@ def test_physics_step_cost():
     assert (time.perf_counter() - t0) / 2000 < 400e-6  # typically ~50 us; loose for a shared machine
 
 
-def test_deterministic():
+def test_deterministic_and_independent_of_rendering():
     a = _drive(2, None, seed=5, seconds=6.0, every=50)[4]
-    b = _drive(2, None, seed=5, seconds=6.0, every=50)[4]
+    b = _drive(2, None, seed=5, seconds=6.0, every=50, sync=True)[4]
     c = _drive(2, None, seed=6, seconds=6.0, every=50)[4]
     assert np.array_equal(a, b)
     assert not np.allclose(a[:, 1:4], c[:, 1:4])
+
+
+def test_physics_only_world_drives_the_same():
+    """build_scene(visual=False) leaves out only what nobody drives through: the same run, bit for bit."""
+    full = _drive(3, None, seed=7, seconds=4.0, every=50)[4]
+    bare = _drive(3, None, seed=7, seconds=4.0, every=50, visual=False)[4]
+    assert np.array_equal(full, bare)

@@ -7,7 +7,8 @@ import pytest
 import scenes
 from scenes import textures as T
 
-NAMES = ["road@1,3.5,1", "asphalt", "line_dashed", "crosswalk", "sidewalk", "kerb", "facade_brick", "grass"]
+NAMES = ["road@1,3.5,1", "asphalt", "line_dashed", "line_solid" + T.YELLOW, "crosswalk", "sidewalk", "kerb", "facade_brick",
+         "shopfront", "door_house", "door_industrial", "grass"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -46,11 +47,32 @@ def test_road_wheel_tracks_are_darker_where_the_wheels_run():
 
 
 def test_night_facade_is_dark_with_lit_windows():
-    for f in T.FACADES:
+    for f in T.LIT_AT_NIGHT:
         day, night = T.image(f, 1).astype(float), T.image(f + T.NIGHT, 1).astype(float)
         assert night.shape == day.shape
         assert night.mean() < 0.75 * day.mean()
         assert (night.max(-1) > 150).mean() > 0.02, f"{f}: no lit window"
+
+
+@pytest.mark.parametrize("name", ["line_solid", "line_dashed"])
+def test_yellow_lines_carry_their_paint_and_wear_down_to_gray_asphalt(name):
+    """The paint's colour is in the image (lines draw with a white rgba), so a worn spot shows gray asphalt, not a
+    yellow-tinted (brown) one."""
+    for variant in range(3):
+        img = T.image(name + T.YELLOW, variant).astype(float)
+        b, g, r = img[..., 0], img[..., 1], img[..., 2]
+        paint, worn = g > 125, img.max(-1) < 118  # faded yellow keeps g > 125; bare asphalt is under 118
+        assert paint.mean() > 0.2 and worn.mean() > 0.05
+        assert (r[paint] - b[paint]).mean() > 100, "paint is not yellow"
+        assert np.mean(np.abs(r[worn] - b[worn]) < 1) > 0.99, "worn paint is tinted"
+        white = T.image(name, variant).astype(float)
+        assert np.abs(white[..., 2] - white[..., 0]).max() < 1
+
+
+def test_shop_front_and_facade_tiles_count_their_cells():
+    assert T.tile_cells("shopfront") == (T.SHOP_UNITS, 1) and T.tile_cells("facade_brick") == (T.CELLS, T.CELLS)
+    assert T.tile_cells("door_house") == (1, 1)
+    assert T.image("shopfront", 0).shape[1] == T.SHOP_UNITS * T.SHOP_W
 
 
 def test_finish_table():
@@ -59,6 +81,7 @@ def test_finish_table():
     assert T.finish("line_solid", {"wet": 1.0}) == T.finish("line_solid", {})  # markings keep their brightness
     lit = T.finish("facade_office", {"lit_windows": True})
     assert lit.texture == "facade_office" + T.NIGHT and lit.emission > 0.5
+    assert T.finish("shopfront", {"lit_windows": True}).texture == "shopfront" + T.NIGHT
     assert T.finish("road@1,3.5,1", {"lit_windows": True}).emission == 0
     dark = cv2.imdecode(np.frombuffer(T.png("crosswalk", 0, wet.darken), np.uint8), cv2.IMREAD_COLOR).astype(float)
     base = T.image("crosswalk", 0).astype(float)

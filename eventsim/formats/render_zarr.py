@@ -1,28 +1,37 @@
-"""``render.zarr``: the frames, labels and vehicle state of one sequence (docs/FORMAT.md).
+"""``render.zarr``: the frames, labels, vehicle state and actor tracks of one sequence (docs/FORMAT.md).
 
 This module is the only place that knows the layout: :class:`RenderWriter` writes it,
-:func:`open_render` reads and validates it. A sequence is written into ``render.zarr.partial``
-and renamed to ``render.zarr`` only once every array is complete, so a reader (or a resumed
-run) never sees half a sequence.
+:func:`open_render` reads and validates it, :func:`open_actors` reads the optional ``actors/``
+group. A sequence is written into ``render.zarr.partial`` and renamed to ``render.zarr`` only
+once every array is complete, so a reader (or a resumed run) never sees half a sequence.
 """
 
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
-from zarr.codecs import BloscCodec, BloscShuffle
+from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec
 
 from eventsim.errors import FormatError
 from eventsim.formats.checks import check_strictly_increasing
+from scenes.actors import ActorClass, ActorTable
 
 __all__ = [
     "RENDER_FORMAT",
+    "READABLE_FORMATS",
     "RENDER_NAME",
     "VEHICLE_FIELDS",
+    "ACTORS",
+    "ACTOR_FIELDS",
+    "ACTOR_KINDS",
     "render_schema",
     "invalid_depth",
+    "actor_table_problems",
+    "ActorTracks",
+    "open_actors",
     "RenderWriter",
     "open_render",
     "open_render_group",
@@ -30,7 +39,9 @@ __all__ = [
     "remove_path",
 ]
 
-RENDER_FORMAT = "eventsim-render/1"
+# Format 2 added the optional ``actors/`` group; a format 1 file reads as one without it.
+RENDER_FORMAT = "eventsim-render/2"
+READABLE_FORMATS = ("eventsim-render/1", RENDER_FORMAT)
 RENDER_NAME = "render.zarr"
 
 VEHICLE_FIELDS = {
@@ -43,13 +54,29 @@ VEHICLE_FIELDS = {
     "throttle": (np.float32, ()),
     "brake": (np.float32, ()),
 }
+ACTORS = "actors"
+# The actor table, one row per actor; ``actors/pose`` adds (M, A, 4) float32 x, y, z, yaw per vehicle step.
+ACTOR_FIELDS = {
+    "id": (np.int32, ()),
+    "kind": (np.uint8, ()),
+    "semantic": (np.uint8, ()),
+    "size_m": (np.float32, (3,)),
+}
+ACTOR_KINDS = {str(int(c)): c.name.lower() for c in ActorClass}  # the ``kinds`` attribute of actors/
 # Frames per chunk: one chunk of intensity is 50 x 512 x 256 = 6.5 MB before compression, a
 # tenth of a second at 500 Hz, which keeps the writer's buffer and a reader's window small.
 _FRAMES_PER_CHUNK = 50
 _LABELS_PER_CHUNK = 5
 _VEHICLE_PER_CHUNK = 10_000
+# One second of poses at 1 kHz: 50 actors make 0.8 MB before compression.
+_POSES_PER_CHUNK = 1000
 # zstd level 1 inside Blosc with byte shuffle: about as fast as writing raw, several times smaller.
 _COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.shuffle),)
+# Poses are stored time-fastest (actor, coordinate, time) and bit-shuffled: a smooth track's
+# high bits repeat from one millisecond to the next, so this is 2.5-3x smaller than the default
+# (0.14 against 0.34 MB per second of driving for 50 actors; docs/FORMAT.md).
+_POSE_FILTERS = (TransposeCodec(order=(1, 2, 0)),)
+_POSE_COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.bitshuffle),)
 
 
 def invalid_depth(depth_m: np.ndarray, max_depth_m: float | None = None) -> np.ndarray:
@@ -67,11 +94,13 @@ def partial_path(path: Path) -> Path:
     return path.with_name(path.name + ".partial")
 
 
-def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, width: int) -> dict[str, tuple[Any, tuple[int, ...]]]:
+def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, width: int,
+                  n_actors: int | None = None) -> dict[str, tuple[Any, tuple[int, ...]]]:
     """Every array of render.zarr: name -> (dtype, shape), in writing order (docs/FORMAT.md).
 
     The one definition of the layout: the writer creates these arrays, :func:`open_render` and
-    ``eventsim validate`` check against them.
+    ``eventsim validate`` check against them. ``n_actors`` None: a file without the optional
+    ``actors/`` group.
     """
     schema: dict[str, tuple[Any, tuple[int, ...]]] = {
         "intensity": (np.uint8, (n_frames, height, width)),
@@ -84,13 +113,49 @@ def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, wid
     }
     for name, (dtype, trailing) in VEHICLE_FIELDS.items():
         schema[f"vehicle/{name}"] = (dtype, (n_vehicle, *trailing))
+    if n_actors is not None:
+        for name, (dtype, trailing) in ACTOR_FIELDS.items():
+            schema[f"{ACTORS}/{name}"] = (dtype, (n_actors, *trailing))
+        schema[f"{ACTORS}/pose"] = (np.float32, (n_vehicle, n_actors, 4))
     return schema
 
 
+def actor_table_problems(ids: np.ndarray, kind: np.ndarray, size_m: np.ndarray) -> list[str]:
+    """What breaks the format's rules for an actor table: ids repeated, kinds unknown, box sizes not finite and > 0.
+
+    The writer and the reader raise the first; ``eventsim validate`` reports them all.
+    """
+    problems = []
+    unique, counts = np.unique(ids, return_counts=True)
+    if (counts > 1).any():
+        problems.append(f"{ACTORS}/id repeats id(s) {unique[counts > 1].tolist()}")
+    unknown = sorted(set(np.asarray(kind).tolist()) - {int(k) for k in ACTOR_KINDS})
+    if unknown:
+        problems.append(f"{ACTORS}/kind has unknown value(s) {unknown} (known: {ACTOR_KINDS})")
+    bad = ~(np.isfinite(size_m) & (size_m > 0)).all(axis=-1)
+    if bad.any():
+        problems.append(f"{ACTORS}/size_m of {int(bad.sum())} actor(s) is not finite and > 0 (first: id {int(ids[bad][0])})")
+    return problems
+
+
 def _rows_per_chunk(name: str, shape: tuple[int, ...]) -> int:
+    if name == f"{ACTORS}/pose":
+        return _POSES_PER_CHUNK
     if len(shape) < 3:
         return _VEHICLE_PER_CHUNK
     return _FRAMES_PER_CHUNK if name == "intensity" else _LABELS_PER_CHUNK
+
+
+def _codecs(name: str) -> dict[str, Any]:
+    """The filters and compressors of array ``name``."""
+    if name == f"{ACTORS}/pose":
+        return {"filters": _POSE_FILTERS, "compressors": _POSE_COMPRESSORS}
+    return {"compressors": _COMPRESSORS}
+
+
+def _chunks(name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
+    """Whole rows along the first axis; every other axis whole (at least 1: zarr refuses an empty chunk)."""
+    return (_rows_per_chunk(name, shape), *(max(1, n) for n in shape[1:]))
 
 
 def remove_path(path: Path) -> None:
@@ -115,16 +180,21 @@ class _BufferedArray:
         self.store = store
         self.rows: list[np.ndarray] = []
         self.written = 0
+        # zarr's properties cost about a microsecond each: read once, checked at every vehicle step
+        self.dtype, self.row_shape, self.length = array.dtype, array.shape[1:], array.shape[0]
+
+    @property
+    def filled(self) -> int:
+        """Rows appended so far, written or buffered."""
+        return self.written + len(self.rows)
 
     def append(self, row: np.ndarray) -> None:
         row = np.asarray(row)
-        if row.dtype != self.array.dtype or row.shape != self.array.shape[1:]:
-            raise FormatError(
-                f"{self.array.path}: row of dtype {row.dtype} and shape {row.shape} does not match "
-                f"{self.array.dtype} {self.array.shape[1:]}"
-            )
-        if self.written + len(self.rows) >= self.array.shape[0]:
-            raise FormatError(f"{self.array.path}: more rows than the {self.array.shape[0]} declared")
+        if row.dtype != self.dtype or row.shape != self.row_shape:
+            raise FormatError(f"{self.array.path}: row of dtype {row.dtype} and shape {row.shape} does not match "
+                              f"{self.dtype} {self.row_shape}")
+        if self.filled >= self.length:
+            raise FormatError(f"{self.array.path}: more rows than the {self.length} declared")
         self.rows.append(row)
         if len(self.rows) == self.chunk:
             self.flush()
@@ -155,10 +225,18 @@ class RenderWriter:
         n_labels: rgb/depth/semantic frames (label rate x duration).
         n_vehicle: vehicle states (physics rate x duration).
         attrs: group attributes (town, seed, rates, camera, config...); ``format`` is added here.
+        actors: the sequence's actors, whose poses :meth:`add_actors` adds at every vehicle step;
+            None writes no ``actors/`` group.
+
+    Raises:
+        FormatError: ``actors`` breaks the format's rules (:func:`actor_table_problems`).
     """
 
-    def __init__(self, path: Path, *, height: int, width: int, n_frames: int, n_labels: int, n_vehicle: int, attrs: dict[str, Any]):
+    def __init__(self, path: Path, *, height: int, width: int, n_frames: int, n_labels: int, n_vehicle: int, attrs: dict[str, Any],
+                 actors: ActorTable | None = None):
         self.path = Path(path)
+        if actors is not None and (problems := actor_table_problems(actors.ids, actors.kind, actors.size_m)):
+            raise FormatError(f"{self.path}: " + "; ".join(problems))
         self._tmp = partial_path(self.path)
         self._arrays: dict[str, _BufferedArray] = {}
         # Folders created for this sequence (deepest first): an aborted write leaves no empty folder.
@@ -169,11 +247,15 @@ class RenderWriter:
             root = zarr.open_group(self._tmp, mode="w", zarr_format=3)
             root.attrs.update({**attrs, "format": RENDER_FORMAT})
             root.create_group("vehicle")
-            for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
-                chunk = _rows_per_chunk(name, shape)
-                arr = root.create_array(name, shape=shape, dtype=dtype, chunks=(chunk, *shape[1:]), compressors=_COMPRESSORS,
-                                        fill_value=0)
-                self._arrays[name] = _BufferedArray(arr, chunk, self.path)
+            n_actors = None if actors is None else len(actors.ids)
+            if actors is not None:
+                root.create_group(ACTORS).attrs.update({"kinds": ACTOR_KINDS})
+            for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors).items():
+                chunks = _chunks(name, shape)
+                arr = root.create_array(name, shape=shape, dtype=dtype, chunks=chunks, fill_value=0, **_codecs(name))
+                self._arrays[name] = _BufferedArray(arr, chunks[0], self.path)
+            if actors is not None:
+                self._add_table(actors)
         except OSError as exc:
             self.abort()
             raise _os_error_naming(self.path, exc) from exc
@@ -210,13 +292,26 @@ class RenderWriter:
         for name, (dtype, _) in VEHICLE_FIELDS.items():
             self._arrays[f"vehicle/{name}"].append(np.asarray(state[name], dtype=dtype))
 
+    def add_actors(self, poses: np.ndarray) -> None:
+        """Every actor's pose (A, 4) x, y, z, yaw (world frame, metres, radians) at the time of the last :meth:`add_vehicle`."""
+        poses = np.asarray(poses, dtype=np.float32)
+        if not np.isfinite(poses).all():
+            raise FormatError(f"{self._tmp}: {ACTORS}/pose row {self._arrays[f'{ACTORS}/pose'].filled} is not finite")
+        self._arrays[f"{ACTORS}/pose"].append(poses)
+
+    def _add_table(self, actors: ActorTable) -> None:
+        table = {"id": actors.ids, "kind": actors.kind, "semantic": actors.semantic, "size_m": actors.size_m}
+        for name, (dtype, _) in ACTOR_FIELDS.items():
+            for row in np.asarray(table[name], dtype=dtype):
+                self._arrays[f"{ACTORS}/{name}"].append(row)
+
     def close(self) -> None:
         """Flush, check completeness, and rename into place."""
         for buf in self._arrays.values():
             buf.flush()
         for name, buf in self._arrays.items():
-            if buf.written != buf.array.shape[0]:
-                raise FormatError(f"{self._tmp}: {name} has {buf.written} of {buf.array.shape[0]} rows")
+            if buf.written != buf.length:
+                raise FormatError(f"{self._tmp}: {name} has {buf.written} of {buf.length} rows")
         _validate(self._root, self._tmp)
         remove_path(self.path)  # the sequence rendered again (--overwrite), or a file in its place
         self._tmp.rename(self.path)
@@ -234,9 +329,11 @@ class RenderWriter:
 def open_render(path: Path) -> zarr.Group:
     """Open ``render.zarr`` read-only and check it against the schema.
 
-    Checks the format tag, that every array exists with its dtype and consistent shapes, that
-    ``t_us`` and ``vehicle/t_us`` strictly increase, and that every ``label_t_us`` is an entry of
-    ``t_us``. Pixel values are not read. Raises FormatError naming the file and the problem.
+    Checks the format tag (every one of READABLE_FORMATS), that every array exists with its
+    dtype and consistent shapes, that ``t_us`` and ``vehicle/t_us`` strictly increase, that every
+    ``label_t_us`` is an entry of ``t_us``, and, where the ``actors/`` group is there, its arrays
+    and table (:func:`actor_table_problems`). Pixel values and poses are not read. Raises
+    FormatError naming the file and the problem.
     """
     path = Path(path)
     if not path.exists():
@@ -276,10 +373,40 @@ def _check(arr: zarr.Array, path: Path, name: str, dtype: Any, shape: tuple[int,
         raise FormatError(f"{path}: {name} has shape {tuple(arr.shape)}, expected {shape}")
 
 
+@dataclass(frozen=True)
+class ActorTracks:
+    """The ``actors/`` group of a render.zarr: the table, and the poses read on demand.
+
+    ``pose[k]`` is every actor's (x, y, z, yaw) at ``vehicle/t_us[k]``, in the order of ``ids``.
+    """
+
+    ids: np.ndarray  # (A,) int32
+    kind: np.ndarray  # (A,) uint8, ACTOR_KINDS
+    semantic: np.ndarray  # (A,) uint8 class ids, as in the root's ``classes`` attribute
+    size_m: np.ndarray  # (A, 3) float32 length, width, height
+    pose: zarr.Array  # (M, A, 4) float32
+    kinds: dict[int, str]  # kind value -> name, the group's ``kinds`` attribute
+
+
+def open_actors(root: zarr.Group) -> ActorTracks | None:
+    """The actor tracks of a render opened by :func:`open_render`; None where the file has none.
+
+    Files of format ``eventsim-render/1`` never have them, and a writer given no actor table
+    writes none: the rest of such a file reads as usual.
+    """
+    if ACTORS not in root:
+        return None
+    table = {name: root[f"{ACTORS}/{name}"][:] for name in ACTOR_FIELDS}
+    kinds = {int(k): str(v) for k, v in root[ACTORS].attrs.get("kinds", {}).items()}
+    return ActorTracks(ids=table["id"], kind=table["kind"], semantic=table["semantic"], size_m=table["size_m"],
+                       pose=root[f"{ACTORS}/pose"], kinds=kinds)
+
+
 def _validate(root: zarr.Group, path: Path) -> None:
     fmt = root.attrs.get("format")
-    if fmt != RENDER_FORMAT:
-        raise FormatError(f"{path}: format attribute is {fmt!r}, expected {RENDER_FORMAT!r} (not an eventsim render)")
+    if fmt not in READABLE_FORMATS:
+        raise FormatError(f"{path}: format attribute is {fmt!r}, expected one of {', '.join(map(repr, READABLE_FORMATS))} "
+                          "(not an eventsim render)")
     intensity = _get(root, path, "intensity")
     if intensity.ndim != 3:
         raise FormatError(f"{path}: intensity must be (T, H, W), has shape {tuple(intensity.shape)}")
@@ -288,8 +415,16 @@ def _validate(root: zarr.Group, path: Path) -> None:
     vt = _get(root, path, "vehicle/t_us")
     n_labels = label_t.shape[0] if label_t.ndim == 1 else -1
     n_vehicle = vt.shape[0] if vt.ndim == 1 else -1
-    for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width).items():
+    n_actors = None
+    if ACTORS in root:
+        ids = _get(root, path, f"{ACTORS}/id")
+        n_actors = ids.shape[0] if ids.ndim == 1 else -1
+    for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors).items():
         _check(_get(root, path, name), path, name, dtype, shape)
+    if n_actors is not None:
+        problems = actor_table_problems(ids[:], root[f"{ACTORS}/kind"][:], root[f"{ACTORS}/size_m"][:])
+        if problems:
+            raise FormatError(f"{path}: {problems[0]}")
     t = root["t_us"][:]
     check_strictly_increasing(t, path, "t_us")
     check_strictly_increasing(vt[:], path, "vehicle/t_us")

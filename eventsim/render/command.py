@@ -23,6 +23,7 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--first", type=click.IntRange(min=0), default=0, show_default=True, help="Index of the first sequence (town 5: even = val, odd = test).")
 @click.option("--seconds", type=float, default=RenderConfig.seconds, show_default=True, help="Duration of each sequence in seconds, up to 3600.")
 @click.option("--lead-in", type=float, default=RenderConfig.lead_in_s, show_default=True, help="Seconds the car drives before the first frame, up to 600 (0: the sequence starts from rest).")
+@click.option("--lead-in-spread", type=float, default=RenderConfig.lead_in_spread_s, show_default=True, help="Each sequence drives a further 0 to this many seconds before its first frame, drawn from its seed, so clips start anywhere in a drive; up to 600 (0: every sequence exactly --lead-in).")
 @click.option("--out", "root", type=click.Path(file_okay=False, path_type=Path), default=Path("DATA"), show_default=True, help="Dataset folder.")
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Master seed; each sequence's seed derives from (seed, town, index).")
 @click.option("--resolution", default="512x256", show_default=True, callback=_parse_resolution, help="Image size WIDTHxHEIGHT, each 8 to 4096.")
@@ -35,15 +36,15 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
-def render(town: int, sequences: int, first: int, seconds: float, lead_in: float, root: Path, seed: int, resolution: tuple[int, int],
-           hfov: float, rate: int, label_rate: int, view_distance: float, supersample: int, shadows: bool, workers: int,
-           overwrite: bool, ray_address: str | None) -> None:
+def render(town: int, sequences: int, first: int, seconds: float, lead_in: float, lead_in_spread: float, root: Path, seed: int,
+           resolution: tuple[int, int], hfov: float, rate: int, label_rate: int, view_distance: float, supersample: int,
+           shadows: bool, workers: int, overwrite: bool, ray_address: str | None) -> None:
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
     from eventsim.render.dataset import render_dataset  # here: `eventsim --help` loads no zarr
 
     width, height = resolution
-    config = RenderConfig(seconds=seconds, lead_in_s=lead_in, width=width, height=height, hfov_deg=hfov, rate_hz=rate,
-                          label_rate_hz=label_rate, view_distance_m=view_distance or None, supersample=supersample,
-                          shadows=shadows)
+    config = RenderConfig(seconds=seconds, lead_in_s=lead_in, lead_in_spread_s=lead_in_spread, width=width, height=height,
+                          hfov_deg=hfov, rate_hz=rate, label_rate_hz=label_rate, view_distance_m=view_distance or None,
+                          supersample=supersample, shadows=shadows)
     render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
                    overwrite=overwrite, ray_address=ray_address)

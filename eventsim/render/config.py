@@ -3,6 +3,8 @@
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from eventsim.errors import ConfigError, check_number
 from scenes.camera import CameraConfig
 
@@ -10,8 +12,11 @@ __all__ = ["RenderConfig", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "M
 
 # events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
 MAX_SECONDS = 3600.0
-# Ten minutes of driving before the first frame: far more than any drive needs to reach speed.
+# Ten minutes of driving before the first frame: far more than any drive needs to reach speed
+# (the bound of the lead-in and of its spread alike).
 MAX_LEAD_IN_S = 600.0
+# The lead-in's draw is its own stream of the sequence seed: (seed, this constant).
+LEAD_IN_STREAM = 0x1EAD_1
 # Samples per pixel side; 4 (16 samples) already costs about 10x a plain frame on llvmpipe.
 MAX_SUPERSAMPLE = 4
 # The camera's largest image side (scenes.CameraConfig).
@@ -37,6 +42,10 @@ class RenderConfig:
     # The car drives this long before the first frame, so that a sequence is a clip of a drive
     # (the car at speed, traffic spread out) rather than a start from rest.
     lead_in_s: float = 3.0
+    # ... plus a uniform draw in [0, lead_in_spread_s] per sequence (lead_in_steps), so that a clip
+    # starts anywhere in a long drive and turns, stops and starts appear at their natural rates
+    # (docs/REALISM.md, "Motion").
+    lead_in_spread_s: float = 30.0
     width: int = 512
     height: int = 256
     hfov_deg: float = 90.0
@@ -63,6 +72,7 @@ class RenderConfig:
         # arithmetic below or the renderer: options are checked before any work starts.
         check_number("--seconds", self.seconds, 0, MAX_SECONDS, unit="s", low_open=True)
         check_number("--lead-in", self.lead_in_s, 0, MAX_LEAD_IN_S, unit="s")
+        check_number("--lead-in-spread", self.lead_in_spread_s, 0, MAX_LEAD_IN_S, unit="s")
         self._set_resolution()
         check_number("--hfov", self.hfov_deg, 10, 170, unit="degrees")
         _set(self, "physics_rate_hz", check_number("physics_rate_hz", self.physics_rate_hz, 1, 1_000_000, unit="Hz", integer=True))
@@ -121,8 +131,14 @@ class RenderConfig:
 
     @property
     def n_lead_in(self) -> int:
-        """Physics steps driven before the first vehicle state."""
+        """The fewest physics steps driven before the first vehicle state (the lead-in without its spread)."""
         return int(round(self.lead_in_s * self.physics_rate_hz))
+
+    def lead_in_steps(self, seed: int) -> int:
+        """Physics steps sequence ``seed`` drives before its first vehicle state: ``lead_in_s`` plus a uniform draw
+        in [0, ``lead_in_spread_s``] from an independent Generator on (seed, LEAD_IN_STREAM)."""
+        spread_s = np.random.default_rng([int(seed), LEAD_IN_STREAM]).uniform(0.0, self.lead_in_spread_s)
+        return int(round((self.lead_in_s + spread_s) * self.physics_rate_hz))
 
     @property
     def n_frames(self) -> int:

@@ -52,6 +52,8 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
         "render_rate_hz": config.rate_hz,
         "label_rate_hz": config.label_rate_hz,
         "physics_rate_hz": config.physics_rate_hz,
+        # the seconds driven before t = 0: config's lead_in_s plus this sequence's draw from its spread
+        "lead_in_s": config.lead_in_steps(seed) / config.physics_rate_hz,
         "camera": camera,
         "max_depth_m": config.max_depth_m,
         "classes": {str(k): v for k, v in scenes.CLASSES.items()},
@@ -94,7 +96,7 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
-    for _ in range(cfg.n_lead_in):
+    for _ in range(cfg.lead_in_steps(seed)):
         driver.step()
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
@@ -102,14 +104,16 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
         attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
                                config=cfg, model=model, renderer=renderer, scene=scene)
         with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
-                          n_vehicle=cfg.n_vehicle, attrs=attrs) as writer:
+                          n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors()) as writer:
             for step in range(cfg.n_vehicle):
                 if step:
                     driver.step()
                 t_us = step * cfg.step_us
                 writer.add_vehicle(t_us, driver.vehicle_state())
+                writer.add_actors(driver.actor_poses())
                 if step % cfg.steps_per_frame:
                     continue
+                driver.sync_visuals()  # mocap bodies and lamps are moved only for a render
                 if (step // cfg.steps_per_frame) % cfg.frames_per_label == 0:
                     rgb, depth, semantic = renderer.labels(data)
                     writer.add_label(t_us, rgb, depth, semantic)

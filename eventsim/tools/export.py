@@ -14,12 +14,20 @@ plus the ``events/voxels`` folder and the raw ``.npy`` events that the released 
       events/data/boundary_timestamps.txt           "index start_seconds end_seconds" of each event window
       events/voxels/TT_KKK_NNNN_voxel.npy           (NUM_BINS, H, W) float32 E2VID voxel grid of the same events (not normalised)
       vehicle_data/data/vehicle_data.npz            t_us and every vehicle field at the physics rate
+      actors/data/actors.npz                        the actor tracks (render.zarr's actors/), where the sequence has them
       */timestamps.txt                              "index seconds" per line, in every data folder
 
 Frame N is label N of render.zarr. Its event window is (label N-1, label N]: ``[label_t[N-1],
 label_t[N])`` in microseconds, so the events of frame N end at the frame's time, as in EventScape,
 where voxel grid, depth and image of an index share one timestamp. Frame 0's window is empty, and
 events after the last label time belong to no frame and are not exported.
+
+``actors.npz`` (docs/FORMAT.md, "Actor tracks") holds ``t_us`` (M,) int64 at the physics rate,
+``id`` (A,) int32, ``kind`` (A,) uint8 with its names ``kind_names`` (``kind_names[kind]``),
+``semantic`` (A,) uint8 class ids, ``size_m`` (A, 3) float32 box length, width, height,
+``pose`` (M, A, 4) float32 x, y, z, yaw in the world frame (row k at ``t_us[k]``, the same rows as
+vehicle_data.npz), and ``frame_rows`` (N,) int64: the row of frame N's time, so frame N's actors
+are ``pose[frame_rows[N]]``. ``np.load`` reads it without eventsim and without pickle.
 
 The ``.npz`` is EventScape's own event format; the ``.npy`` is what the released no-recurrence
 loader (``RawEventsDataset``) globs, ``*_NNNN_events.npy``: one row per event, ``[t, x, y, p]``.
@@ -53,7 +61,7 @@ from tqdm import tqdm
 from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME, EventsReader
 from eventsim.formats.manifest import load_manifest, verify_recorded
-from eventsim.formats.render_zarr import RENDER_NAME, VEHICLE_FIELDS, invalid_depth, open_render
+from eventsim.formats.render_zarr import ACTORS, RENDER_NAME, VEHICLE_FIELDS, ActorTracks, invalid_depth, open_actors, open_render
 from eventsim.tools.dataset import SequenceRef, find_sequences
 from eventsim.version import __version__
 from eventsim.voxel_grids import NUM_BINS, voxel_grids_by_time
@@ -269,6 +277,15 @@ def _imwrite(path: Path, image: np.ndarray) -> None:
         raise OSError(errno.EIO, "OpenCV could not write the image", str(path))
 
 
+def _write_actors(folder: Path, tracks: ActorTracks, t_us: np.ndarray, label_t: np.ndarray, pose: np.ndarray) -> None:
+    """``actors.npz`` and its ``timestamps.txt`` in ``folder`` (created): the layout in this module's docstring."""
+    folder.mkdir(parents=True, exist_ok=True)
+    kind_names = np.array([tracks.kinds.get(k, "") for k in range(max(tracks.kinds, default=-1) + 1)])
+    np.savez(folder / "actors.npz", t_us=t_us, id=tracks.ids, kind=tracks.kind, kind_names=kind_names, semantic=tracks.semantic,
+             size_m=tracks.size_m, pose=pose, frame_rows=np.searchsorted(t_us, label_t).astype(np.int64))
+    _write_timestamps(folder, t_us)
+
+
 def export_sequence(ref: SequenceRef, out_root: Path, *, voxels: bool = True) -> dict[str, Any]:
     """Export one sequence under ``out_root``; returns counts (frames, events exported).
 
@@ -321,6 +338,8 @@ def export_sequence(ref: SequenceRef, out_root: Path, *, voxels: bool = True) ->
     veh.update({name: _read(root, ref.render_path, f"vehicle/{name}") for name in VEHICLE_FIELDS})
     np.savez(dirs["vehicle_data"] / "vehicle_data.npz", **veh)
     _write_timestamps(dirs["vehicle_data"], veh["t_us"])
+    if (tracks := open_actors(root)) is not None:
+        _write_actors(seq / "actors" / "data", tracks, veh["t_us"], label_t, _read(root, ref.render_path, f"{ACTORS}/pose"))
     return {"frames": n, "events": n_events}
 
 

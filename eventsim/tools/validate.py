@@ -10,7 +10,9 @@ find and reports each as ``path: reason``. Checks, per sequence:
   followed, so nothing outside the dataset folder is opened or hashed.
 * ``render.zarr``: format tag; every array present with its dtype and a shape consistent with the
   others; every chunk decodes; ``t_us``, ``label_t_us`` and ``vehicle/t_us`` strictly increase;
-  every label time is a frame time; depth finite and in (0, max_depth_m]; class ids known.
+  every label time is a frame time; depth finite and in (0, max_depth_m]; class ids known. Where
+  the optional ``actors/`` group is there: its arrays likewise, actor ids unique, kinds and
+  classes known, box sizes finite and > 0, every pose finite.
 * ``events.h5``: datasets present with the DSEC dtypes and equal lengths; events sorted by time
   and inside the sensor; polarity 0/1; ``ms_to_idx[k]`` is the first event with t >= 1000 k;
   events inside the render clock; sensor size equal to the camera's.
@@ -27,7 +29,8 @@ from eventsim.errors import FormatError
 from eventsim.formats.checks import order_violation
 from eventsim.formats.events_h5 import EVENT_FIELDS, EVENTS_FORMAT, EVENTS_NAME, EVENTS_SCHEMA, format_tag, open_events_file
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
-from eventsim.formats.render_zarr import RENDER_FORMAT, RENDER_NAME, invalid_depth, open_render_group, render_schema
+from eventsim.formats.render_zarr import (ACTORS, READABLE_FORMATS, RENDER_NAME, actor_table_problems, invalid_depth,
+                                         open_render_group, render_schema)
 from eventsim.tools.dataset import SequenceRef, find_sequences
 
 __all__ = ["Problem", "validate_dataset", "validate_render", "validate_events"]
@@ -80,10 +83,10 @@ def _open_arrays(rep: _Report, path: Path) -> tuple[dict[str, Any], dict[str, An
         rep.add(path, f"not a readable zarr v3 group ({exc})")
         return None
     attrs = dict(root.attrs)
-    if attrs.get("format") != RENDER_FORMAT:
-        rep.add(path, f"format attribute is {attrs.get('format')!r}, expected {RENDER_FORMAT!r}")
+    if attrs.get("format") not in READABLE_FORMATS:
+        rep.add(path, f"format attribute is {attrs.get('format')!r}, expected one of {', '.join(map(repr, READABLE_FORMATS))}")
     arrays: dict[str, Any] = {}
-    for name in render_schema(0, 0, 0, 0, 0):
+    for name in render_schema(0, 0, 0, 0, 0, 0 if ACTORS in root else None):
         try:
             arr = root[name]
         except KeyError:
@@ -100,7 +103,7 @@ def _open_arrays(rep: _Report, path: Path) -> tuple[dict[str, Any], dict[str, An
 
 
 def _sizes(arrays: dict[str, Any], camera: dict[str, Any]) -> dict[str, int | None]:
-    """The schema's sizes T, N, M, H, W from whichever arrays are there (H, W from the camera without intensity).
+    """The schema's sizes T, N, M, H, W, A from whichever arrays are there (H, W from the camera without intensity).
 
     Every array is then checked against them, so one damaged array is reported once, not as a
     mismatch of all the others.
@@ -113,14 +116,15 @@ def _sizes(arrays: dict[str, Any], camera: dict[str, Any]) -> dict[str, int | No
         n_frames, height, width = intensity.shape
     else:
         n_frames, height, width = length("t_us"), camera.get("height"), camera.get("width")
-    return {"T": n_frames, "N": length("label_t_us"), "M": length("vehicle/t_us"), "H": height, "W": width}
+    return {"T": n_frames, "N": length("label_t_us"), "M": length("vehicle/t_us"), "H": height, "W": width,
+            "A": length(f"{ACTORS}/id")}
 
 
 def _check_layout(rep: _Report, path: Path, arrays: dict[str, Any], sizes: dict[str, int | None]) -> dict[str, Any]:
     """The arrays whose dtype (and shape, where the sizes are known) match the schema."""
     good: dict[str, Any] = {}
-    shapes = render_schema(*(sizes[k] for k in "TNMHW")) if None not in sizes.values() else {}
-    for name, (dtype, _) in render_schema(0, 0, 0, 0, 0).items():
+    shapes = render_schema(*(sizes[k] for k in "TNMHW"), sizes["A"]) if None not in (sizes[k] for k in "TNMHW") else {}
+    for name, (dtype, _) in render_schema(0, 0, 0, 0, 0, 0).items():
         arr = arrays.get(name)
         if arr is None:
             continue
@@ -128,7 +132,7 @@ def _check_layout(rep: _Report, path: Path, arrays: dict[str, Any], sizes: dict[
         if arr.dtype != np.dtype(dtype):
             rep.add(path, f"{name} has dtype {arr.dtype}, expected {np.dtype(dtype)}")
             ok = False
-        if shapes:
+        if name in shapes:
             want = shapes[name][1]
             if tuple(arr.shape) != want:
                 rep.add(path, f"{name} has shape {tuple(arr.shape)}, expected {want}")
@@ -156,6 +160,30 @@ def _check_classes(rep: _Report, path: Path, semantic: Any, classes: set[int]) -
         rep.add(path, f"semantic has class id(s) {unknown} not in the classes attribute")
 
 
+def _check_poses(rep: _Report, path: Path, pose: Any) -> None:
+    """Every actor pose finite (read a chunk at a time)."""
+    n_bad, first = 0, None
+    for i, p in enumerate(_blocks(pose, pose.chunks[0])):
+        bad = ~np.isfinite(p).all(axis=-1)
+        if bad.any() and first is None:
+            first = i * pose.chunks[0] + int(np.argmax(bad.any(axis=1)))
+        n_bad += int(bad.sum())
+    if n_bad:
+        rep.add(path, f"{ACTORS}/pose has {n_bad} pose(s) with NaN or infinite values (first at vehicle step {first})")
+
+
+def _check_actors(rep: _Report, path: Path, values: dict[str, np.ndarray], classes: set[int]) -> None:
+    """The actor table's rules (:func:`actor_table_problems`), and its classes among the ``classes`` attribute."""
+    table = [values.get(f"{ACTORS}/{name}") for name in ("id", "kind", "size_m")]
+    if all(v is not None for v in table):
+        for problem in actor_table_problems(*table):
+            rep.add(path, problem)
+    semantic = values.get(f"{ACTORS}/semantic")
+    unknown = sorted(set(semantic.tolist()) - classes) if semantic is not None and classes else []
+    if unknown:
+        rep.add(path, f"{ACTORS}/semantic has class id(s) {unknown} not in the classes attribute")
+
+
 def _read_finite(rep: _Report, path: Path, name: str, arr: Any) -> np.ndarray:
     values = arr[:]
     if values.dtype.kind == "f" and not np.all(np.isfinite(values)):
@@ -174,6 +202,8 @@ def _check_content(rep: _Report, path: Path, good: dict[str, Any], attrs: dict[s
                 _check_depth(rep, path, arr, max_depth)
             elif name == "semantic":
                 _check_classes(rep, path, arr, classes)
+            elif name == f"{ACTORS}/pose":
+                _check_poses(rep, path, arr)
             elif arr.ndim >= 3:
                 for _ in _blocks(arr, _BLOCK):
                     pass
@@ -181,6 +211,7 @@ def _check_content(rep: _Report, path: Path, good: dict[str, Any], attrs: dict[s
                 values[name] = _read_finite(rep, path, name, arr)
         except Exception as exc:  # a damaged chunk: zarr/numcodecs raise codec-specific errors
             rep.add(path, f"{name} cannot be decoded ({type(exc).__name__}: {exc})")
+    _check_actors(rep, path, values, classes)
     return values
 
 
