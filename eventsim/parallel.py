@@ -9,16 +9,20 @@ With ``ray_address`` the same task function runs as a Ray task on a cluster inst
 eventsim[ray]``); it is imported only then.
 """
 
+import logging
 import multiprocessing as mp
 import queue
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 from typing import Any
 
 from tqdm import tqdm
 
 __all__ = ["run_tasks", "Progress"]
+
+log = logging.getLogger(__name__)
 
 _progress_queue: Any = None
 
@@ -63,6 +67,8 @@ def run_tasks(
     the tasks run in this process, in order. A task that raises one of ``catch`` (a broken
     sequence) does not stop the others: it is yielded as (kwargs, the exception). Any other
     exception propagates after the pool has been shut down, so the caller sees the first failure.
+    A worker process that dies outright costs its pool's unfinished tasks a rerun in a new pool, up
+    to ``max_retries`` times each; then ``BrokenProcessPool`` propagates.
 
     With ``ray_address`` (``"auto"``, ``"HOST:PORT"`` of a head, ``"ray://HOST:10001"``, or
     ``"local"`` for a private single-machine cluster) each task is a Ray task of one CPU, retried
@@ -80,23 +86,49 @@ def run_tasks(
             for kwargs in tasks:
                 yield kwargs, _outcome(partial(fn, progress=progress, **kwargs), catch)
             return
-        ctx = mp.get_context("spawn")
-        with ctx.Manager() as manager:
-            q = manager.Queue()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(q,)) as pool:
-                pending: dict[Future, dict[str, Any]] = {pool.submit(_call, fn, kw): kw for kw in tasks}
+        yield from _run_pool(fn, tasks, workers=workers, bar=bar, max_retries=max_retries, catch=catch)
+
+
+def _run_pool(fn: Callable[..., Any], tasks: list[dict[str, Any]], *, workers: int, bar: tqdm, max_retries: int,
+              catch: tuple[type[Exception], ...]) -> Iterator[tuple[dict[str, Any], Any]]:
+    """The tasks on spawned worker processes. A worker that dies without a Python exception (a crash
+    in a C library, the OOM killer) breaks the whole pool: its unfinished tasks then run again in a
+    new pool, each up to ``max_retries`` times, as Ray retries them (a task's output depends on its
+    arguments alone and is renamed into place only when complete, so a rerun is safe)."""
+    ctx = mp.get_context("spawn")
+    broken = [0] * len(tasks)  # pools that broke under each task
+    todo = list(range(len(tasks)))
+    with ctx.Manager() as manager:
+        q = manager.Queue()
+        while todo:
+            died: list[int] = []
+            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx, initializer=_init_worker,
+                                     initargs=(q,)) as pool:
+                pending: dict[Future, int] = {pool.submit(_call, fn, tasks[i]): i for i in todo}
                 try:
                     while pending:
                         done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                         _drain(q, bar)
                         for fut in done:
-                            kwargs = pending.pop(fut)
-                            yield kwargs, _outcome(fut.result, catch)
+                            i = pending.pop(fut)
+                            try:
+                                outcome = _outcome(fut.result, catch)
+                            except BrokenProcessPool:
+                                broken[i] += 1
+                                if broken[i] > max_retries:
+                                    raise
+                                died.append(i)
+                                continue
+                            yield tasks[i], outcome
                     _drain(q, bar)
                 except BaseException:
                     for fut in pending:
                         fut.cancel()
                     raise
+            if died:
+                log.warning("a worker process died (no Python error: a crash in a library, or out of memory); "
+                            "running its pool's %d unfinished task(s) again", len(died))
+            todo = sorted(died)
 
 
 def _outcome(result: Callable[[], Any], catch: tuple[type[Exception], ...]) -> Any:
