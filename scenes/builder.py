@@ -23,7 +23,7 @@ from scenes.layout import AREAS, MAP_SEEDS, Layout, town_layout
 from scenes.pedestrians import add_pedestrian_bodies, plan_pedestrians
 from scenes.signals import draw_signals
 from scenes.textures import finish, pick_variant, png
-from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, car_geoms, material_spec, parked_cars, town_plan
+from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, car_geoms, material_spec, parked_cars, tagged, town_plan
 from scenes.traffic import DS, LINE_BEFORE_M, Route, make_route
 from scenes.vehicle import EGO_BODY, add_ego_car
 from scenes.weather import draw_weather
@@ -209,7 +209,7 @@ def _traffic(L: Layout, rng: np.random.Generator, ego_start: np.ndarray) -> tupl
 
 def _stop_signs(plan: Plan) -> frozenset:
     """(node, road) of every approach with a stop sign (the plan's stop/{node}/{road} tags)."""
-    return frozenset((int(n), int(r)) for _, n, r in (g.tag.split("/") for g in plan.geoms if g.tag.startswith("stop/")))
+    return frozenset((node, road) for _, node, road, _ in tagged(plan, "stop"))
 
 
 # --- the world ------------------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ import numpy as np
 from scenes.actors import PED_RADIUS_M, CarsView, PedsView, box_disc_overlaps
 from scenes.classes import SemanticClass
 from scenes.layout import Layout, town_layout
-from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, town_plan
+from scenes.town import ROAD_Z, SIDEWALK_Z, G, Plan, tagged, town_plan
 
 __all__ = ["Network", "PedPlan", "Pedestrians", "build_network", "sidewalk_network", "plan_pedestrians",
            "add_pedestrian_bodies", "crossing_rects", "in_rects", "limb_angles", "limb_poses", "LIMBS", "SIDEWALK", "CORNER",
@@ -200,12 +200,8 @@ def in_rects(rects: np.ndarray, xy: np.ndarray, tol: float = 0.0) -> np.ndarray:
 
 def crossing_rects(layout: Layout, plan: Plan) -> list[tuple[int, int, np.ndarray]]:
     """Per tagged crossing: (node, road, (5,) rect) with the rect's yaw across the road, spanning curb to curb."""
-    out = []
-    for g in plan.geoms:
-        if g.tag.startswith("crossing/"):
-            node, road = (int(x) for x in g.tag.split("/")[1:])
-            out.append((node, road, np.array([g.pos[0], g.pos[1], g.yaw, layout.roads[road].half_w, CROSSING_HALF_M])))
-    return out
+    return [(node, road, np.array([g.pos[0], g.pos[1], g.yaw, layout.roads[road].half_w, CROSSING_HALF_M]))
+            for g, node, road, _ in tagged(plan, "crossing")]
 
 
 class _Builder:

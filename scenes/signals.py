@@ -14,7 +14,7 @@ import mujoco
 import numpy as np
 
 from scenes.layout import Layout
-from scenes.town import SIGNAL_OFF, SIGNAL_ON, Plan
+from scenes.town import SIGNAL_OFF, SIGNAL_ON, Plan, tagged
 
 __all__ = ["GREEN", "YELLOW", "RED", "YELLOW_S", "ALL_RED_S", "GREEN_RANGE_S", "Signals", "draw_signals", "signal_tags"]
 
@@ -28,12 +28,7 @@ SAME_AXIS_DEG = 45.0
 
 def signal_tags(plan: Plan) -> list[tuple[int, int, str]]:
     """(node, road, colour) of every lamp tag in the plan, in plan order."""
-    out = []
-    for g in plan.geoms:
-        if g.tag.startswith("signal/"):
-            _, node, road, colour = g.tag.split("/")
-            out.append((int(node), int(road), colour))
-    return out
+    return [(node, road, colour) for _, node, road, colour in tagged(plan, "signal")]
 
 
 def _away(L: Layout, node: int, road: int) -> np.ndarray:

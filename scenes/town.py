@@ -17,7 +17,7 @@ from scenes.textures import (ASPHALT_TILE_M, KERB_TILE_M, LINE_TILE_M, ROAD_TILE
                               uniform)
 
 __all__ = ["G", "Plan", "town_plan", "parked_cars", "car_geoms", "material_spec", "SIGNAL_MATERIAL", "SIGNAL_ON",
-           "SIGNAL_OFF", "signalized", "stop_controlled", "crossing_at", "ZEBRA_AT_M", "ZEBRA_HALF_M"]
+           "SIGNAL_OFF", "signalized", "stop_controlled", "tagged", "crossing_at", "ZEBRA_AT_M", "ZEBRA_HALF_M"]
 
 ROAD_Z = 0.02  # top of the carriageway
 SIDEWALK_Z = 0.15
@@ -330,6 +330,18 @@ def _sidewalks(L: Layout, k: int, s0: float, s1: float, out: list[G], sidewalks:
         n = np.array([-ta[1], ta[0]])
         nb = np.array([-tb[1], tb[0]])
         sidewalks.append((pa + n * o, pb + nb * o))
+
+
+def tagged(plan: Plan, kind: str) -> list[tuple[G, int, int, str]]:
+    """Every geom of ``plan`` tagged ``{kind}/{node}/{road}[/{rest}]`` (signal, stop, crossing), in plan order,
+    as (geom, node, road, rest); the one reader of the tag format the builders below write."""
+    out = []
+    for g in plan.geoms:
+        head, _, tail = g.tag.partition("/")
+        if head == kind:
+            node, road, *rest = tail.split("/")
+            out.append((g, int(node), int(road), "/".join(rest)))
+    return out
 
 
 def signalized(L: Layout, node: int) -> bool:
