@@ -1,7 +1,9 @@
-"""Generate or reuse a profile's dataset through the eventsim stages (render, then convert).
+"""Generate or reuse a profile's dataset through the eventsim stages (render with events, then convert).
 
-The stages run as library calls (:func:`eventsim.render.render_dataset`,
-:func:`eventsim.convert.convert_dataset`), in this process, so they keep their rules: a finished
+The stages run as library calls (:func:`eventsim.render.render_dataset` with ``events``, which
+converts each sequence as it renders it and keeps the 500 Hz frames only with ``keep_frames``
+(``benchmark run --keep-frames``); then :func:`eventsim.convert.convert_dataset`, which finds the
+events up to date and verifies the files), in this process, so they keep their rules: a finished
 sequence is skipped, a sequence rendered with other settings is an error, events are regenerated
 only where a render changed. A reused folder is then checked against its manifest: the render
 config must be the profile's, and every sequence the profile needs must be there, in the right
@@ -14,8 +16,9 @@ was written never reaches training. In a profile's folder the convert stage does
 events.h5 it keeps as up to date); in any other dataset :func:`check_dataset`.
 
 Which folder serves (:func:`prepare_data`): one made for the profile (its dataset.json records the
-profile's render config), completed if parts are missing; any other dataset, used as it is if it
-is complete and its frames fit the profile (crop, sample length, frame rates); a new or empty
+profile's render config, frames kept or not), completed if parts are missing, as it was begun (with
+frames or without); any other dataset, used as it is if it is complete and its frames fit the
+profile (crop, sample length, frame rates); a new or empty
 folder (or one holding only an interrupted generation), where the profile's dataset is generated.
 Anything else is refused before any work starts.
 """
@@ -34,6 +37,7 @@ from eventsim.formats.events_h5 import EVENTS_NAME
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest, verify_recorded
 from eventsim.formats.render_zarr import RENDER_NAME
 from eventsim.render import render_dataset
+from eventsim.render.config import recorded_render_config
 
 __all__ = ["prepare_data", "ensure_dataset", "check_dataset", "expected_render_config", "manifest_sha256", "DatasetError",
            "default_data_folder"]
@@ -58,15 +62,40 @@ def manifest_sha256(root: Path) -> str:
     return file_digest(Path(root) / MANIFEST_NAME)["sha256"]
 
 
-def expected_render_config(spec: DataSpec) -> dict[str, Any]:
+def expected_render_config(spec: DataSpec, *, keep_frames: bool = False) -> dict[str, Any]:
     """The resolved render config the render stage records for ``spec`` (dataset.json ``configs.render``)."""
-    return spec.render_config().to_dict()
+    return spec.render_config(keep_frames=keep_frames).to_dict()
+
+
+def _recorded_render(manifest: dict[str, Any]) -> Optional[dict[str, Any]]:
+    """dataset.json's ``configs.render`` as the settings it stands for (:func:`recorded_render_config`), None if not recorded."""
+    have = manifest.get("configs", {}).get("render")
+    return recorded_render_config(have) if isinstance(have, dict) else None
+
+
+def _rendered_for(have: Optional[dict[str, Any]], spec: DataSpec) -> bool:
+    """Whether render config ``have`` is ``spec``'s, with the frames kept or not."""
+    return have is not None and any(have == expected_render_config(spec, keep_frames=k) for k in (False, True))
 
 
 def _made_for(manifest: dict[str, Any]) -> Optional[str]:
     """The profile whose render config the dataset was rendered with, or None (a dataset of the user's own)."""
-    have = manifest.get("configs", {}).get("render")
-    return next((name for name, p in sorted(PROFILES.items()) if have == expected_render_config(p.data)), None)
+    have = _recorded_render(manifest)
+    return next((name for name, p in sorted(PROFILES.items()) if _rendered_for(have, p.data)), None)
+
+
+def _completed_with_frames(manifest: dict[str, Any], root: Path, keep_frames: bool) -> bool:
+    """Whether a profile's folder is completed with frames kept: as it was begun (a frameless run can use
+    frames), never without them where ``keep_frames`` asks for them.
+
+    Raises:
+        DatasetError: ``keep_frames`` asked of a folder begun without frames.
+    """
+    kept = _recorded_render(manifest)["keep_frames"]
+    if keep_frames and not kept:
+        raise DatasetError(f"--data {root}: generated without the 500 Hz frames, which --keep-frames asks for; delete it "
+                           "(the run generates it again, with frames), pass another --data, or leave out --keep-frames")
+    return kept
 
 
 def _incomplete(manifest: dict[str, Any], root: Path) -> Optional[tuple[str, str]]:
@@ -119,10 +148,10 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None, *, verify: bool =
     manifest = load_manifest(root)
     sequences = manifest.get("sequences", {})
     if spec is not None:
-        want = expected_render_config(spec)
-        have = manifest.get("configs", {}).get("render")
-        if have != want:
-            raise DatasetError(f"{root}: rendered with {have}, the profile needs {want}; pass another --data folder or delete this one")
+        have = _recorded_render(manifest)
+        if not _rendered_for(have, spec):
+            raise DatasetError(f"{root}: rendered with {have}, the profile needs {expected_render_config(spec)} (frames kept "
+                               "or not); pass another --data folder or delete this one")
         for key, split in spec.expected_sequences().items():
             if key not in sequences:
                 raise DatasetError(f"{root}: sequence {key} missing from the manifest")
@@ -138,21 +167,23 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None, *, verify: bool =
             "render_config": manifest.get("configs", {}).get("render"), "convert_config": manifest.get("configs", {}).get("convert")}
 
 
-def _check_profile_sequences(manifest: dict[str, Any], root: Path, spec: DataSpec) -> None:
+def _check_profile_sequences(manifest: dict[str, Any], root: Path, spec: DataSpec, keep_frames: bool) -> None:
     """Refuse, before rendering anything, a profile's folder holding one of its sequences rendered otherwise.
 
     The render stage would refuse it too, but only on reaching its town, after the towns before.
     """
-    want = expected_render_config(spec)
+    want = expected_render_config(spec, keep_frames=keep_frames)
     for key in spec.expected_sequences():
         seq = manifest.get("sequences", {}).get(key, {})
-        if seq.get("render_config", want) != want or seq.get("master_seed", spec.seed) != spec.seed:
+        have = seq.get("render_config", want)
+        if not isinstance(have, dict) or recorded_render_config(have) != want or seq.get("master_seed", spec.seed) != spec.seed:
             raise DatasetError(f"{root / key}: rendered with other settings than the profile's (seed {seq.get('master_seed')}, "
                                f"config {seq.get('render_config')}); delete it (the run renders it again) or pass another --data")
 
 
-def ensure_dataset(root: Path, spec: DataSpec, *, verify: bool = True) -> dict[str, Any]:
-    """Render and convert whatever of ``spec`` is missing under ``root``, then check it.
+def ensure_dataset(root: Path, spec: DataSpec, *, verify: bool = True, keep_frames: bool = False) -> dict[str, Any]:
+    """Render (with events, the frames kept only with ``keep_frames``) whatever of ``spec`` is missing under
+    ``root``, then convert (which finds the events up to date and verifies them) and check it.
 
     Returns :func:`check_dataset`'s summary plus ``stages``: seconds spent in render and convert
     (near zero when everything was reused) and ``reused``: whether nothing had to be generated.
@@ -167,16 +198,17 @@ def ensure_dataset(root: Path, spec: DataSpec, *, verify: bool = True) -> dict[s
     """
     root = Path(root)
     if (root / MANIFEST_NAME).exists():
-        _check_profile_sequences(load_manifest(root), root, spec)
+        _check_profile_sequences(load_manifest(root), root, spec, keep_frames)
     stages: dict[str, Any] = {}
     start = time.perf_counter()
-    config = spec.render_config()
+    config, events = spec.render_config(keep_frames=keep_frames), ConvertConfig()
     try:
         rendered = [key for town, n in spec.towns()
-                    for key in render_dataset(config, root, town=town, sequences=n, master_seed=spec.seed, workers=spec.workers).rendered]
-        stages["render_s"] = time.perf_counter() - start
+                    for key in render_dataset(config, root, town=town, sequences=n, master_seed=spec.seed, workers=spec.workers,
+                                              events=events).rendered]
+        stages["render_s"] = time.perf_counter() - start  # the conversion included: it runs as the frames are rendered
         start = time.perf_counter()
-        converted = convert_dataset(root, ConvertConfig(), master_seed=spec.seed, workers=spec.workers, verify=verify).converted
+        converted = convert_dataset(root, events, master_seed=spec.seed, workers=spec.workers, verify=verify).converted
     except SequenceErrors as exc:
         raise DatasetError(f"{exc}\nIn a folder `benchmark run` generates, the fix is simpler: delete the folders of those "
                            f"sequences ({', '.join(sorted(exc.failures))}) under {root} and rerun; they are generated again") from exc
@@ -219,11 +251,12 @@ def _check_fit(manifest: dict[str, Any], root: Path, profile: Profile, made_for:
                            f"pass another --data, or leave it out to generate the {profile.name} profile's dataset")
 
 
-def prepare_data(data: Optional[Path], profile: Profile, *, verify: bool = True) -> tuple[Path, dict[str, Any]]:
+def prepare_data(data: Optional[Path], profile: Profile, *, verify: bool = True, keep_frames: bool = False) -> tuple[Path, dict[str, Any]]:
     """The dataset folder of the run and :func:`check_dataset`'s summary (plus ``stages``), generated where needed.
 
     ``data`` None: the profile's own folder (:func:`default_data_folder`). See the module docstring
-    for which folders serve; every refusal comes before any data is generated.
+    for which folders serve; every refusal comes before any data is generated. ``keep_frames``: a
+    dataset generated here keeps its 500 Hz frames (``benchmark run --keep-frames``).
 
     Raises:
         DatasetError, eventsim.errors.EventsimError: the folder cannot serve; the message names it and the fix.
@@ -231,11 +264,12 @@ def prepare_data(data: Optional[Path], profile: Profile, *, verify: bool = True)
     root = Path(data) if data is not None else default_data_folder(profile)
     if not (root / MANIFEST_NAME).exists():
         _check_generation_folder(root)
-        return root, ensure_dataset(root, profile.data, verify=verify)
+        return root, ensure_dataset(root, profile.data, verify=verify, keep_frames=keep_frames)
     manifest = load_manifest(root)
     made_for = _made_for(manifest)
     if made_for == profile.name:
-        return root, ensure_dataset(root, profile.data, verify=verify)
+        return root, ensure_dataset(root, profile.data, verify=verify,
+                                    keep_frames=_completed_with_frames(manifest, root, keep_frames))
     problem = _incomplete(manifest, root)
     if made_for is not None and problem:
         raise DatasetError(f"--data {root}: made for the {made_for} profile and incomplete ({problem[0]}); complete it with "

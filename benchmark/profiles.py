@@ -64,12 +64,17 @@ class DataSpec:
         if self.train_sequences < 1 or self.town5_sequences < 2:
             raise ValueError(f"need >= 1 training sequence per town and >= 2 town-5 sequences (one val, one test), got {self.train_sequences}, {self.town5_sequences}")
 
-    def render_config(self) -> "RenderConfig":
-        """The render settings of every town (the rest are RenderConfig's defaults)."""
+    def render_config(self, *, keep_frames: bool = False) -> "RenderConfig":
+        """The render settings of every town (the rest are RenderConfig's defaults).
+
+        ``keep_frames``: the benchmark renders with events (``eventsim render --events``) and keeps
+        the 500 Hz frames only when asked (``benchmark run --keep-frames``): nothing it does reads
+        them. A run option, not a field: the frames change no input of training.
+        """
         from eventsim.render.config import RenderConfig  # here, not at the top: `benchmark --help` loads no zarr
 
         return RenderConfig(seconds=self.seconds, width=self.width, height=self.height, rate_hz=self.rate_hz,
-                            label_rate_hz=self.label_rate_hz, shadows=self.shadows)
+                            label_rate_hz=self.label_rate_hz, shadows=self.shadows, keep_frames=keep_frames)
 
     def towns(self) -> tuple[tuple[int, int], ...]:
         """(town, number of sequences) for every town the spec renders, training towns first."""

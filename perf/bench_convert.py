@@ -9,27 +9,39 @@ Fixed input (the one the peers were measured on, see the research report): 100 f
 of 256x256 at 1 kHz, a horizontal sinusoidal grating (period 32 px) times a vertical ramp, gray
 values 21-210, moving 7.3 px per frame; C = 0.2, refractory 100 us, eps 1e-3.
 
-Two figures, both on one core (numba kernels are single-threaded):
-  simulate   frames in memory -> sorted events (log, crossings, refractory, sorting), the
-             kernel's streaming path with events handed over per call (what peers report);
+Four figures, each on one core (numba kernels are single-threaded):
+  stream     frames in memory -> sorted events (log, crossings, refractory, sorting), the
+             kernel's streaming path with events handed over per call and dropped (what peers report);
+  simulate   the public ``simulate_frames``: the same, with every event returned in x, y, t, p arrays;
   convert    render.zarr -> events.h5 through convert_sequence: zarr decode, simulation,
-             uint32 conversion, ms_to_idx, Blosc/zstd compression and the file write.
-Each is run once to compile, then --repeats times; the median is printed.
+             uint32 conversion, ms_to_idx, Blosc compression and the file write;
+  cli        the ``eventsim convert DATA --overwrite`` process on a dataset folder holding that
+             render.zarr: start-up (imports, numba's cached kernels), the render's sha256,
+             convert, the events file's sha256 and dataset.json.
+Each is run once to compile / warm the caches, then --repeats times; the median is printed, by
+wall time and by CPU time (the process's own, or the child's for cli). Then the start-up of
+``eventsim convert --help``.
 """
 
 import argparse
 import json
 import logging
+import resource
+import shutil
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 from eventsim.convert.config import ConvertConfig
-from eventsim.convert.sequence import KERNEL_FRAMES, SequenceSimulator, convert_sequence
+from eventsim.convert.sequence import KERNEL_FRAMES, SequenceSimulator, convert_sequence, simulate_frames
 from eventsim.formats.events_h5 import EVENTS_NAME
+from eventsim.formats.manifest import sequence_key
 from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter, open_render
 
 # --- constants
@@ -59,10 +71,39 @@ def simulate_once(frames: np.ndarray, t_us: np.ndarray, config: ConvertConfig) -
     return time.perf_counter() - start, time.process_time() - cpu, n
 
 
+def public_once(frames: np.ndarray, t_us: np.ndarray, config: ConvertConfig) -> tuple[float, float, int]:
+    start, cpu = time.perf_counter(), time.process_time()
+    n = len(simulate_frames(frames, t_us, config=config, seed=0)["t"])
+    return time.perf_counter() - start, time.process_time() - cpu, n
+
+
 def convert_once(render: Path, out: Path, config: ConvertConfig) -> tuple[float, float, int]:
     start, cpu = time.perf_counter(), time.process_time()
     n = convert_sequence(render, out, config=config, seed=0)["n_events"]
     return time.perf_counter() - start, time.process_time() - cpu, n
+
+
+def cli_options(config: ConvertConfig) -> list[str]:
+    """The ``eventsim convert`` options that give ``config``."""
+    lo, hi = config.threshold_range
+    return ["--threshold-range", str(lo), str(hi), "--refractory-us", str(config.refractory_us), "--log-eps", str(config.log_eps)]
+
+
+def process_once(args: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system) of one ``eventsim`` process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "eventsim.cli", *args], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def cli_once(data: Path, events: Path, config: ConvertConfig) -> tuple[float, float, int]:
+    wall, cpu = process_once(["convert", str(data), "--overwrite", "--seed", "0", *cli_options(config)])
+    with h5py.File(events, "r") as f:
+        n = f["events/t"].shape[0]
+    return wall, cpu, n
 
 
 def write_render(path: Path, frames: np.ndarray, t_us: np.ndarray) -> None:
@@ -97,30 +138,40 @@ def main() -> None:
     # --- setup
     config = ConvertConfig(threshold_range=(C, C), refractory_us=100)
     tmp = tempfile.TemporaryDirectory()
+    data = Path(tmp.name) / "DATA"
+    render = data / sequence_key(1, 0) / RENDER_NAME
+    render.parent.mkdir(parents=True)
     if args.render:
-        render = args.render
+        shutil.copytree(args.render, render)
         root = open_render(render)
         frames, t_us = np.asarray(root["intensity"][:]), np.asarray(root["t_us"][:])
         config = ConvertConfig()  # the paper's setting: C drawn from [0.15, 0.25]
     else:
         frames, t_us = grating_frames()
-        render = Path(tmp.name) / RENDER_NAME
         write_render(render, frames, t_us)
     out = Path(tmp.name) / EVENTS_NAME
-    print(f"input: {render if args.render else 'grating'}  {frames.shape[0]} frames of {frames.shape[2]}x{frames.shape[1]}")
+    print(f"input: {args.render or 'grating'}  {frames.shape[0]} frames of {frames.shape[2]}x{frames.shape[1]}")
 
-    # --- simulate, then convert end to end
+    # --- the four stages, from the kernel's streaming path to the whole command
+    stages = (
+        ("stream", lambda: simulate_once(frames, t_us, config)),
+        ("simulate", lambda: public_once(frames, t_us, config)),
+        ("convert", lambda: convert_once(render, out, config)),
+        ("cli", lambda: cli_once(data, render.parent / EVENTS_NAME, config)),
+    )
     rows = []
-    for name, run in (("simulate", lambda: simulate_once(frames, t_us, config)), ("convert", lambda: convert_once(render, out, config))):
+    for name, run in stages:
         run()  # compile / warm the caches
         results = [run() for _ in range(args.repeats)]
         rows.append(report(name, [r[0] for r in results], [r[1] for r in results], results[0][2], len(frames), frames.shape[1] * frames.shape[2]))
-    if out.exists():
-        print(f"{EVENTS_NAME}: {out.stat().st_size / 1e6:.1f} MB, {out.stat().st_size / rows[-1]['events']:.2f} bytes/event")
+    print(f"{EVENTS_NAME}: {out.stat().st_size / 1e6:.1f} MB, {out.stat().st_size / rows[-1]['events']:.2f} bytes/event")
+    helps = [process_once(["convert", "--help"]) for _ in range(args.repeats)]
+    startup = {"wall_s": statistics.median(h[0] for h in helps), "cpu_s": statistics.median(h[1] for h in helps)}
+    print(f"eventsim convert --help: {startup['wall_s']:.3f} s  cpu {startup['cpu_s']:.3f} s")
 
     # --- write
     if args.json:
-        args.json.write_text(json.dumps({"input": str(render) if args.render else "grating", "rows": rows}, indent=1))
+        args.json.write_text(json.dumps({"input": str(args.render or "grating"), "rows": rows, "convert_help": startup}, indent=1))
 
 
 if __name__ == "__main__":

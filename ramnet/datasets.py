@@ -14,8 +14,10 @@ A frame is used every ``K = label_rate / frame_rate`` grids (K = 5 at 5 Hz, 25 a
 ``p`` is the grids ``j = pK+1 .. pK+K`` followed by the frame at ``label_t_us[(p+1)K]``, the time of
 its last grid.
 
-**Image input**: the gray ``intensity`` frame at the label time, divided by 255 (the render's gray is
-0.299 R + 0.587 G + 0.114 B, the released code's 0.2989 / 0.5870 / 0.1140 to rounding), shape (1, H, W).
+**Image input**: the gray frame at the label time (``render_zarr.label_gray``: the ``rgb`` label in
+gray, bit-identical to the kept ``intensity`` frame there, so renders without frames serve too),
+divided by 255 (the render's gray is 0.299 R + 0.587 G + 0.114 B, the released code's 0.2989 /
+0.5870 / 0.1140 to rounding), shape (1, H, W).
 
 **Depth target**: ``DepthEncoding.encode`` of the metric depth (default Dmax 1000 m, alpha 5.7);
 ``valid`` is True where the depth is positive. The render writes finite depth everywhere (the sky
@@ -39,7 +41,7 @@ from torch.utils.data import Dataset
 from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EVENTS_NAME, read_events
 from eventsim.formats.manifest import MANIFEST_NAME, load_manifest
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
+from eventsim.formats.render_zarr import RENDER_NAME, label_gray, open_render
 from ramnet.representations import NUM_BINS, DepthEncoding, voxel_grids_by_time
 
 __all__ = ["SequenceDataset", "StreamDataset", "sequence_keys", "check_depth"]
@@ -85,9 +87,7 @@ class _Sequence:
             raise FileNotFoundError(f"{self.events_path}: missing (run `eventsim convert` first)")
         group = open_render(self.render_path)
         self.label_t_us = np.asarray(group["label_t_us"][:], dtype=np.int64)
-        frame_t = np.asarray(group["t_us"][:], dtype=np.int64)
-        self.frame_index = np.searchsorted(frame_t, self.label_t_us)  # each label time is a frame time
-        self.height, self.width = group["intensity"].shape[1:]
+        self.height, self.width = group["depth"].shape[1:]
         if "label_rate_hz" not in group.attrs:
             raise FormatError(f"{self.render_path}: no label_rate_hz attribute (docs/FORMAT.md); render it again with `eventsim render`")
         self.label_rate_hz = float(group.attrs["label_rate_hz"])
@@ -105,9 +105,7 @@ class _Sequence:
 
     def images(self, labels: np.ndarray) -> np.ndarray:
         """Gray frames (n, 1, H, W) float32 in [0, 1] at the given label indices."""
-        arr = self.group()["intensity"]
-        frames = np.stack([arr[int(i)] for i in self.frame_index[labels]]) if len(labels) else np.zeros((0, self.height, self.width), np.uint8)
-        return (frames.astype(np.float32) / 255.0)[:, None]
+        return (label_gray(self.group(), labels).astype(np.float32) / 255.0)[:, None]
 
     def depth(self, labels: np.ndarray) -> np.ndarray:
         """Metric depth (n, 1, H, W) float32 at the given label indices, all finite (:func:`check_depth`)."""

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from benchmark.cli import main
 from benchmark.data import check_dataset, expected_render_config
-from benchmark.errors import RunFolderError
+from benchmark.errors import DatasetError, RunFolderError
 from benchmark.profiles import PROFILES
 from benchmark.report import RESULTS_FORMAT
 from benchmark.run_folder import check_run_folder
@@ -248,3 +248,23 @@ def test_profile_folder_with_a_sequence_rendered_otherwise_is_refused_before_ren
     assert line.startswith(f"Error: {tmp_path / 'd' / 'town01' / 'seq_0000'}: rendered with other settings than the profile's (seed 5,")
     assert line.endswith("delete it (the run renders it again) or pass another --data")
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["dataset.json"]
+
+
+def test_keep_frames_on_a_profile_folder_made_without_them_is_refused(tmp_path):
+    (tmp_path / "d").mkdir()
+    _manifest(tmp_path / "d", expected_render_config(SMOKE.data), complete=False)  # the default: fused, no frames
+    line = _fails("run", "--profile", "smoke", "--data", tmp_path / "d", "--out", tmp_path / "run", "--keep-frames")
+    assert line == (f"Error: --data {tmp_path / 'd'}: generated without the 500 Hz frames, which --keep-frames asks for; delete it "
+                    "(the run generates it again, with frames), pass another --data, or leave out --keep-frames")
+    assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["dataset.json"]
+
+
+def test_a_profile_folder_from_before_keep_frames_is_still_the_profiles(tmp_path):
+    """A render config recorded before the field existed kept its frames: the folder is the profile's, with frames."""
+    (tmp_path / "d").mkdir()
+    old = {k: v for k, v in expected_render_config(SMOKE.data).items() if k != "keep_frames"}
+    _manifest(tmp_path / "d", old, complete=True)
+    check_dataset(tmp_path / "d", SMOKE.data, verify=False)  # the profile's config, frames kept
+    _manifest(tmp_path / "d", {**old, "seconds": 0.4}, complete=True)
+    with pytest.raises(DatasetError, match="the profile needs"):
+        check_dataset(tmp_path / "d", SMOKE.data, verify=False)

@@ -180,6 +180,22 @@ def test_kernel_matches_plain_loop_with_per_pixel_thresholds():
         np.testing.assert_array_equal(got[k].astype(np.int64), expected[k])
 
 
+def test_simulate_frames_matches_plain_loop_when_later_frames_are_denser():
+    """The public API's arrays are sized from the first call's events: a sequence that starts
+    quiet (one flickering pixel) and then moves must outgrow them and still return every event."""
+    rng = np.random.default_rng(4)
+    moving = textured(rng, 16, 30, 40)
+    quiet = np.repeat(moving[:1], 6, axis=0)
+    quiet[1::2, 3, 5] += 25
+    frames = np.concatenate([quiet, moving])
+    t = np.cumsum(rng.integers(300, 2500, len(frames)))
+    expected = plain_loop(frames, t, 0.18, 0.18, 100)
+    got = simulate_frames(frames, t, config=ConvertConfig(threshold_range=(0.18, 0.18), refractory_us=100), seed=0)
+    assert len(expected["t"]) > 3 * 4096  # several times the room sized from the flicker's few events
+    for k in "xytp":
+        np.testing.assert_array_equal(got[k].astype(np.int64), expected[k])
+
+
 def test_output_sorted_with_dtypes_and_deterministic_by_seed():
     rng = np.random.default_rng(5)
     frames = textured(rng, 25, 16, 20)

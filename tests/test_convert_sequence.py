@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from eventsim import read_events
 from eventsim.convert.command import convert
 from eventsim.convert.config import ConvertConfig
-from eventsim.convert.sequence import convert_sequence, simulate_frames
+from eventsim.convert.sequence import SequenceConverter, convert_sequence, simulate_frames
 from eventsim.errors import ConfigError, FormatError
 from eventsim.formats.events_h5 import EventsReader, partial_path
 from eventsim.formats.manifest import file_digest, sequence_key
@@ -54,6 +54,55 @@ def test_convert_sequence_streams_the_same_events_as_one_pass(tmp_path):
         assert r.t_offset_us == 1000
         part = r.slice(5000, 9000)
         assert np.all((part["t"] >= 5000) & (part["t"] < 9000))
+
+
+def converter(path, frames, t, config=ConvertConfig()):
+    return SequenceConverter(path, frames[0], int(t[0]), config=config, seed=42, t_end_us=int(t[-1]), extra_attrs={"town": 1, "sequence": 0},
+                             where="frames")
+
+
+@pytest.mark.parametrize("split", [1, 3, 36])
+def test_converter_fed_frames_as_they_come_writes_the_file_convert_sequence_writes(tmp_path, split):
+    """The fused path's guarantee: frames handed over one (or a few) at a time give the same bytes as a render.zarr's."""
+    frames, t = make_render(tmp_path / "render.zarr")
+    cfg = ConvertConfig(shot_noise_rate_hz=50.0)  # noise too: its draws are per frame interval
+    convert_sequence(tmp_path / "render.zarr", tmp_path / "a.h5", config=cfg, seed=42, source_sha256="abc")
+    with converter(tmp_path / "b.h5", frames, t, cfg) as conv:
+        for k in range(1, len(frames), split):
+            conv.add(frames[k : k + split], t[k : k + split])
+        assert not (tmp_path / "b.h5").exists()
+        summary = conv.close("abc")
+    assert (tmp_path / "a.h5").read_bytes() == (tmp_path / "b.h5").read_bytes()
+    assert summary["n_frames"] == len(frames) and summary["n_events"] == len(read_events(tmp_path / "b.h5")["t"]) > 1000
+    with EventsReader(tmp_path / "b.h5") as r:
+        assert r.attrs["source_sha256"] == "abc" and r.attrs["sequence"] == 0
+
+
+def test_converter_left_without_close_leaves_nothing(tmp_path):
+    frames, t = frames_for(0, 6), 1000 + np.arange(6, dtype=np.int64) * 2000
+    with converter(tmp_path / "e.h5", frames, t) as conv:
+        conv.add(frames[1:4], t[1:4])
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(FormatError, match="frames: t_us is not strictly increasing"):
+        with converter(tmp_path / "e.h5", frames, t) as conv:
+            conv.add(frames[1:3], t[1:3])
+            conv.add(frames[3:4], t[2:3])
+    with pytest.raises(FormatError, match=r"frames: frames of shape \(12, 5\) after frames of shape \(12, 20\)"):
+        with converter(tmp_path / "e.h5", frames, t) as conv:
+            conv.add(frames[1:2, :, :5], t[1:2])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_convert_sequence_refuses_a_render_without_frames(tmp_path):
+    path = tmp_path / "render.zarr"
+    with RenderWriter(path, height=H, width=W, n_frames=3, n_labels=1, n_vehicle=1, attrs={"town": 1, "sequence": 0}, frames=False) as w:
+        for k in range(3):
+            w.add_frame(1000 * k, np.zeros((H, W), np.uint8))
+        w.add_label(0, np.zeros((H, W, 3), np.uint8), np.ones((H, W), np.float32), np.zeros((H, W), np.uint8))
+        w.add_vehicle(0, {"position": np.zeros(3), "quat_wxyz": [1, 0, 0, 0], "lin_vel": np.zeros(3), "ang_vel": np.zeros(3), "speed": 0, "steer": 0, "throttle": 0, "brake": 0})
+    with pytest.raises(FormatError, match="render.zarr: its intensity frames were not kept .* --keep-frames"):
+        convert_sequence(path, tmp_path / "events.h5", config=ConvertConfig(), seed=1)
+    assert not (tmp_path / "events.h5").exists()
 
 
 def test_noise_options_change_only_what_they_add(tmp_path):

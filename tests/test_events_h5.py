@@ -57,6 +57,29 @@ def test_round_trip_in_appends_and_dsec_layout(tmp_path):
     assert back["t"].dtype == np.int64
 
 
+def test_appends_across_chunk_boundaries_and_late_attributes(tmp_path, monkeypatch):
+    """Events are staged a chunk at a time: appends smaller and larger than a chunk, and ending
+    mid-chunk, round-trip exactly; attributes given to close() are there."""
+    from eventsim.formats import events_h5
+
+    monkeypatch.setattr(events_h5, "_CHUNK_EVENTS", 1000)
+    ev = sample(n=12_345)
+    path = tmp_path / "events.h5"
+    with EventsWriter(path, width=64, height=48, t_offset_us=900_000, attrs={"seed": 7}) as w:
+        for a, b in ((0, 1), (1, 999), (999, 1000), (1000, 4500), (4500, 4500), (4500, 12_345)):
+            w.append(*(ev[k][a:b].astype(np.int64) for k in "xytp"))  # any integer dtype: converted on the way in
+        w.close(attrs={"source_sha256": "abc"})
+    with h5py.File(path, "r") as f:
+        assert f["events/t"].chunks == (1000,) and f.attrs["source_sha256"] == "abc" and f.attrs["seed"] == 7
+    back = read_events(path)
+    for k in "xytp":
+        np.testing.assert_array_equal(back[k], ev[k])
+    with EventsReader(path) as r:
+        part = r.slice(1_500_000, 1_600_000)
+        mask = (ev["t"] >= 1_500_000) & (ev["t"] < 1_600_000)
+        np.testing.assert_array_equal(part["t"], ev["t"][mask])
+
+
 def test_the_schema_is_what_the_writer_writes(tmp_path):
     """EVENTS_SCHEMA is what the reader and ``eventsim validate`` check: exactly the written datasets and dtypes."""
     path = tmp_path / "e.h5"

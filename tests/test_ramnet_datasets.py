@@ -36,7 +36,9 @@ def _write_sequence(root, key: str, seed: int) -> None:
         for j in range(n_labels):
             depth = np.full((H, W), _depth_of_label(j), np.float32)
             depth[0, 0] = 1000.0  # sky
-            w.add_label(j * LABEL_DT, np.zeros((H, W, 3), np.uint8), depth, np.zeros((H, W), np.uint8))
+            # the format's rule: a label's rgb in gray is the frame at its time (f % 256 here)
+            rgb = np.full((H, W, 3), (j * LABEL_DT // FRAME_DT) % 256, np.uint8)
+            w.add_label(j * LABEL_DT, rgb, depth, np.zeros((H, W), np.uint8))
         state = {"position": np.zeros(3), "quat_wxyz": np.array([1.0, 0, 0, 0]), "lin_vel": np.zeros(3),
                  "ang_vel": np.zeros(3), "speed": 0.0, "steer": 0.0, "throttle": 0.0, "brake": 0.0}
         for v in range(4):

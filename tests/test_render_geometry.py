@@ -1,4 +1,4 @@
-"""The renderer against known geometry: z-depth, intrinsics, semantic ids, sky, culling."""
+"""The renderer against known geometry: z-depth, intrinsics, semantic ids, sky, culling, draw order."""
 
 import mujoco
 import numpy as np
@@ -164,3 +164,80 @@ def test_supersampling_blends_edges_that_point_samples_cut():
     inside[:, :-1] &= ~edge[:, 1:]
     # away from edges the two agree to within the shading gradient across a pixel
     assert np.abs(gray4 - gray1)[inside].mean() < 2.0
+
+
+# --- draw order ----------------------------------------------------------------------------------
+
+
+def _order_scene():
+    """Camera at 1.5 m looking along +x over a road slab; the model lists the far geoms first.
+
+    Three spheres that hide one another (model order far to near, the lit pass draws them near to
+    far), a wall behind them, and two pairs of boxes whose front faces are coplanar and overlap: one
+    pair up in the air (the sort swaps it: its second box has the nearer centre), one pair in the
+    road layer (kept in model order). Returns the model and the class of every geom.
+    """
+    spec = mujoco.MjSpec()
+    spec.nuser_geom = 1
+    spec.stat.extent = 100.0
+    spec.visual.map.znear = 0.1 / 100.0
+    spec.visual.map.zfar = 2500.0 / 100.0
+    spec.visual.quality.offsamples = 0
+    spec.visual.headlight.active = 1
+    box, sphere = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE
+    geoms = [
+        (box, (61.0, 0.0, 0.0), (1.0, 200.0, 100.0), (0.8, 0.3, 0.3), C.BUILDING),
+        (sphere, (30.0, 0.0, 1.5), (3.0, 0, 0), (0.2, 0.7, 0.2), C.VEGETATION),
+        (sphere, (20.0, 1.0, 1.5), (2.0, 0, 0), (0.2, 0.2, 0.7), C.POLE),
+        (sphere, (10.0, -1.0, 1.0), (1.0, 0, 0), (0.7, 0.7, 0.2), C.PEDESTRIAN),
+        # coplanar front faces at x = 14.5, up in the air: the first has the farther centre
+        (box, (16.5, 4.0, 3.0), (2.0, 1.5, 1.0), (0.9, 0.9, 0.9), C.TRAFFICSIGN),
+        (box, (15.0, 5.0, 3.0), (0.5, 1.5, 1.0), (0.1, 0.1, 0.1), C.VEHICLE),
+        # the road layer: a slab with a marking lying in its top face (tops below 0.3 m)
+        (box, (40.0, 0.0, -0.1), (40.0, 8.0, 0.1), (0.3, 0.3, 0.3), C.ROAD),
+        (box, (20.0, 0.0, -0.1), (10.0, 0.2, 0.1), (1.0, 1.0, 1.0), C.ROADLINE),
+    ]
+    for kind, pos, size, rgb, cls in geoms:
+        spec.worldbody.add_geom(type=kind, pos=list(pos), size=list(size), rgba=[*rgb, 1.0], userdata=[cls])
+    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 1.5], fovy=50.0)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
+    return spec.compile(), np.array([g[-1] for g in geoms], dtype=np.uint8)
+
+
+def _stock(model, data, width, height):
+    """MuJoCo's stock Renderer (model order, no culling): rgb, z-depth, geom id per pixel (-1: sky)."""
+    with mujoco.Renderer(model, height, width) as stock:
+        stock.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = True
+        stock.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        stock.update_scene(data, "cam")
+        rgb = stock.render()
+        stock.enable_depth_rendering()
+        depth = stock.render()
+        stock.disable_depth_rendering()
+        stock.enable_segmentation_rendering()
+        geom = stock.render()[..., 0]
+    return rgb, depth, geom
+
+
+def test_front_to_back_order_changes_no_pixel_but_at_exact_ties_and_labels_stay_exact():
+    model, classes = _order_scene()
+    width, height = 128, 64
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with CameraRenderer(model, "cam", width, height, max_depth_m=1000.0, class_of_geom=classes, sky_class=SKY_CLASS) as r:
+        rgb, depth, semantic = r.labels(data)
+        gray = r.gray(data)
+        # the lit pass drew the scene front to back, the road layer last in model order
+        drawn = [g.objid for g in r._scene.geoms[: r._scene.ngeom]]
+        assert drawn == [3, 5, 4, 2, 1, 0, 6, 7]
+    stock_rgb, stock_depth, stock_geom = _stock(model, data, width, height)
+    np.testing.assert_array_equal(gray, gray_of_rgb(rgb))
+    # classes and depth as MuJoCo's renderer draws the model in its own order, ties included
+    np.testing.assert_array_equal(semantic, np.where(stock_geom < 0, SKY_CLASS, classes[stock_geom]))
+    np.testing.assert_allclose(np.minimum(stock_depth, 1000.0), depth, rtol=1e-6)
+    # the colour differs only where the two boxes up in the air tie; the road layer's tie is kept
+    tie = np.isin(stock_geom, [4, 5])
+    assert np.any(tie & (semantic == C.VEHICLE)) and np.any(semantic == C.ROADLINE)
+    differ = np.any(rgb != stock_rgb, axis=-1)
+    assert differ.any() and not np.any(differ & ~tie)

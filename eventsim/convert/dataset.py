@@ -5,8 +5,10 @@ from this render (its sha256), with these settings and this seed; a killed run r
 ``dataset.json`` is saved after every finished sequence. What it reads is verified against
 dataset.json first (render.zarr before converting it, events.h5 before trusting it as up to
 date), so a file damaged after it was written never passes into the events. A broken sequence does
-not stop the others. The per-sequence work is :func:`eventsim.convert.sequence.convert_sequence`,
-run in this process, in a pool of worker processes, or as Ray tasks (:mod:`eventsim.parallel`).
+not stop the others. A sequence rendered without its frames (``eventsim render --events``) has
+nothing to convert: its events.h5 is up to date, or it is an error that says to render it again.
+The per-sequence work is :func:`eventsim.convert.sequence.convert_sequence`, run in this process,
+in a pool of worker processes, or as Ray tasks (:mod:`eventsim.parallel`).
 """
 
 import json
@@ -21,17 +23,21 @@ from eventsim.convert.sequence import convert_sequence
 from eventsim.errors import USER_ERRORS, FormatError, SequenceErrors
 from eventsim.formats.checks import check_writable
 from eventsim.formats.events_h5 import EVENTS_NAME, EventsReader
-from eventsim.formats.manifest import (MANIFEST_NAME, file_digest, load_manifest, record_file, record_unlisted, save_manifest,
-                                       sequence_key, verify_recorded)
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
+from eventsim.formats.manifest import (MANIFEST_NAME, file_digest, load_manifest, parse_sequence_key, record_file, record_unlisted,
+                                       save_manifest, sequence_key, verify_recorded)
+from eventsim.formats.render_zarr import RENDER_NAME, has_frames, open_render
 from eventsim.parallel import run_tasks
 from eventsim.seeds import STAGE_CONVERT, check_master_seed, sequence_seed
 
-__all__ = ["convert_dataset", "ConvertSummary"]
+__all__ = ["convert_dataset", "ConvertSummary", "events_entry", "events_up_to_date"]
 
 log = logging.getLogger(__name__)
 
 _RENDER_AGAIN = "render it again (the same `eventsim render` command with --overwrite)"
+# A sequence rendered with --events and without --keep-frames has no frames to convert again.
+_NO_FRAMES = ("rendered without its frames (`eventsim render --events` without --keep-frames), so it cannot be converted, "
+              "and its events.h5 is {why}: render it again with `eventsim render --overwrite --events` and these convert "
+              "options, or with --keep-frames as well to convert it later with any")
 
 
 @dataclass(frozen=True)
@@ -107,7 +113,17 @@ def _up_to_date(manifest: dict[str, Any], data: Path, key: str, config: ConvertC
     return True
 
 
-def _events_entry(data: Path, key: str) -> dict[str, Any]:
+def events_up_to_date(manifest: dict[str, Any], data: Path, key: str, config: ConvertConfig, master_seed: int) -> bool:
+    """Whether ``key``'s events.h5 is up to date by :func:`convert_dataset`'s rule (made from its render.zarr
+    as dataset.json records it, with these settings and seed; matching its record); render.zarr itself is
+    not hashed again. For ``eventsim render --events``, which re-renders a finished sequence whose events are not.
+    """
+    town, index = parse_sequence_key(key)
+    seed = sequence_seed(master_seed, town, index, stage=STAGE_CONVERT)
+    return _up_to_date(manifest, data, key, config, seed, _source_digest(manifest, data, key, verify=False), verify=True)
+
+
+def events_entry(data: Path, key: str) -> dict[str, Any]:
     """A sequence's manifest fields for ``data/key/events.h5``, read back from the files themselves."""
     events_path = data / key / EVENTS_NAME
     root = open_render(events_path.parent / RENDER_NAME)
@@ -143,9 +159,15 @@ def _plan_sequence(data: Path, manifest: dict[str, Any], render_path: Path, conf
         raise FormatError(f"{events_path}: a folder, not an events file: move it away, then rerun")
     if not overwrite and _up_to_date(manifest, data, key, config, seed, digest, verify):
         return None, 0
+    if not has_frames(root):
+        if not events_path.exists():
+            why = "missing"
+        else:
+            why = "to be made again (--overwrite)" if overwrite else "made with other settings or seed"
+        raise FormatError(f"{render_path}: {_NO_FRAMES.format(why=why)}")
     task = {"render_path": str(render_path), "events_path": str(events_path), "config": config.to_dict(), "seed": seed,
             "source_sha256": digest}
-    return task, int(root["intensity"].shape[0])
+    return task, int(root["t_us"].shape[0])
 
 
 def _plan_conversions(data: Path, manifest: dict[str, Any], config: ConvertConfig, master_seed: int, overwrite: bool,
@@ -237,7 +259,7 @@ def convert_dataset(
         return planned
     if plan.tasks:
         check_writable(data, "make it writable, or copy the dataset where you can write, then rerun")
-    record_unlisted(manifest, data, plan.skipped, EVENTS_NAME, partial(_events_entry, data))
+    record_unlisted(manifest, data, plan.skipped, EVENTS_NAME, partial(events_entry, data))
     failures = dict(plan.failures)
     converted = set()
     if plan.tasks:
@@ -248,7 +270,7 @@ def convert_dataset(
             if isinstance(result, Exception):
                 failures[key] = f"{result}; {_RENDER_AGAIN}"
                 continue
-            record_file(manifest, data, key, EVENTS_NAME, _events_entry(data, key))
+            record_file(manifest, data, key, EVENTS_NAME, events_entry(data, key))
             save_manifest(data, manifest)
             converted.add(key)
     summary = ConvertSummary(converted=tuple(k for k in planned.converted if k in converted), skipped=planned.skipped,

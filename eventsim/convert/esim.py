@@ -157,6 +157,7 @@ def simulate_chunk(
     c_pos: np.ndarray,
     c_neg: np.ndarray,
     refractory_us: int,
+    out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Events of the intervals from ``state.prev_frame`` through ``frames``; updates ``state``.
 
@@ -167,10 +168,13 @@ def simulate_chunk(
         lut: (256,) float64 from :func:`log_lut`.
         c_pos, c_neg: ON/OFF thresholds in log units, (1,) for one value or (H * W,) per pixel.
         refractory_us: minimum spacing of a pixel's emitted events, microseconds (0 = none).
+        out: x, y, t, p arrays (uint16, uint16, int64, uint8) to unpack the events into from
+            index 0, instead of the workspace: views into a caller's larger arrays save a copy
+            of every event. Where the events do not fit, they go to grown copies instead.
 
     Returns:
-        dict x, y (uint16), t (int64 us), p (uint8, 1 = brighter): views into the state's
-        workspace, valid until the next call (copy them to keep them), with
+        dict x, y (uint16), t (int64 us), p (uint8, 1 = brighter): views into ``out``'s arrays
+        or into the state's workspace, valid until the next call (copy them to keep them), with
         ``state.prev_t_us <= t < t_us[-1]``, sorted (module docstring). Events at exactly
         ``t_us[-1]`` stay in the state's carry; :func:`flush_carry` returns them at the end.
     """
@@ -183,7 +187,7 @@ def simulate_chunk(
     stack[0] = state.prev_frame
     stack[1:] = frames
     times = np.concatenate([[state.prev_t_us], np.asarray(t_us, np.int64)])
-    ws = state.workspace
+    ws = state.workspace if out is None else [*state.workspace[:2], *out, *state.workspace[6:]]
     n, n_carry, *buffers = _kernel(
         stack,
         times,
@@ -201,7 +205,7 @@ def simulate_chunk(
         np.int64(state.n_carry),
         *ws,
     )
-    state.workspace = buffers
+    state.workspace = buffers if out is None else [*buffers[:2], *state.workspace[2:6], *buffers[6:]]
     state.prev_frame = stack[-1].copy()
     state.prev_t_us = int(times[-1])
     state.n_carry = int(n_carry)

@@ -172,8 +172,10 @@ class EventsWriter:
         self._last_t = -1  # relative to t_offset
         self._ms: list[np.ndarray] = [np.zeros(0, np.uint64)]
         self._n_ms = 0  # entries of ms_to_idx already determined
-        self._pending: dict[str, list[np.ndarray]] = {name: [] for name in EVENT_FIELDS}
-        self._n_pending = 0
+        # One HDF5 chunk of each dataset, in the file's dtypes: appended events are converted once,
+        # into here, and handed to HDF5 a whole chunk at a time.
+        self._staged = {name: np.empty(_CHUNK_EVENTS, dtype) for name, dtype in EVENT_FIELDS.items()}
+        self._n_staged = 0
         self._file: h5py.File | None = None
         self._claim: _DiskClaim | None = None
         self._owns_tmp = False  # whether the partial file is this writer's to delete
@@ -242,57 +244,64 @@ class EventsWriter:
             return
         if not np.issubdtype(t_us.dtype, np.integer):
             raise ValueError(f"{self.path}: t_us must be integer microseconds, got dtype {t_us.dtype}")
-        rel = t_us.astype(np.int64) - self.t_offset_us
-        if rel[0] < self._last_t or (n > 1 and np.any(rel[1:] < rel[:-1])):
+        first, last = int(t_us[0]) - self.t_offset_us, int(t_us[-1]) - self.t_offset_us
+        if first < self._last_t or (n > 1 and np.any(t_us[1:] < t_us[:-1])):
             raise ValueError(f"{self.path}: events out of time order (t must be non-decreasing across appends)")
-        if rel[0] < 0 or rel[-1] > _MAX_T_REL:
+        if first < 0 or last > _MAX_T_REL:
             raise ValueError(f"{self.path}: t_us {int(t_us[0])}..{int(t_us[-1])} outside t_offset {self.t_offset_us} + [0, 2^32) us")
         if int(arrays["x"].max()) >= self.width or int(arrays["y"].max()) >= self.height:
             raise ValueError(f"{self.path}: x/y outside the {self.width}x{self.height} sensor")
         if int(arrays["p"].max()) > 1:
             raise ValueError(f"{self.path}: polarity must be 0 or 1")
-        start = self._n
-        block = {"x": arrays["x"], "y": arrays["y"], "t": rel, "p": arrays["p"]}
-        for name, data in block.items():
-            self._pending[name].append(data.astype(EVENT_FIELDS[name]))
-        self._n_pending += n
-        self._extend_ms(rel, start, int(rel[-1]))
-        self._n = start + n
-        self._last_t = int(rel[-1])
-        if self._n_pending >= _CHUNK_EVENTS:
-            self._flush(whole_chunks=True)
+        self._extend_ms(t_us, self._n, last)
+        arrays["t"] = t_us
+        done = 0
+        while done < n:
+            a = self._n_staged
+            k = min(n - done, _CHUNK_EVENTS - a)
+            for name, data in arrays.items():
+                if name == "t":  # relative to t_offset, into uint32: checked in range above
+                    np.subtract(data[done : done + k], self.t_offset_us, out=self._staged["t"][a : a + k], casting="unsafe")
+                else:
+                    self._staged[name][a : a + k] = data[done : done + k]
+            self._n_staged = a + k
+            done += k
+            if self._n_staged == _CHUNK_EVENTS:
+                self._flush()
+        self._n += n
+        self._last_t = last
 
-    def _flush(self, whole_chunks: bool) -> None:
-        # Only whole HDF5 chunks are written until the end: a partly filled compressed chunk would
-        # be decompressed and recompressed by every later write into it.
-        n = self._n_pending - self._n_pending % _CHUNK_EVENTS if whole_chunks else self._n_pending
+    def _flush(self) -> None:
+        # Whole HDF5 chunks until the last: a partly filled compressed chunk would be decompressed
+        # and recompressed by every later write into it.
+        n = self._n_staged
         if n == 0:
             return
         self._claim_for(n * _BYTES_PER_EVENT)
         start = self._dsets["t"].shape[0]
-        for name, parts in self._pending.items():
-            data = np.concatenate(parts)
+        for name, data in self._staged.items():
             d = self._dsets[name]
             d.resize((start + n,))
             d[start:] = data[:n]
-            self._pending[name] = [data[n:]]
-        self._n_pending -= n
+        self._n_staged = 0
 
-    def _extend_ms(self, rel: np.ndarray, start: int, up_to_us: int) -> None:
+    def _extend_ms(self, t_us: np.ndarray, start: int, up_to_us: int) -> None:
         # Entry k is final once an event with t >= 1000 k has been seen: later events come later.
         k_hi = up_to_us // 1000
         if k_hi < self._n_ms:
             return
         ks = np.arange(self._n_ms, k_hi + 1, dtype=np.int64)
-        self._ms.append((start + np.searchsorted(rel, ks * 1000, side="left")).astype(np.uint64))
+        self._ms.append((start + np.searchsorted(t_us, ks * 1000 + self.t_offset_us, side="left")).astype(np.uint64))
         self._n_ms = k_hi + 1
 
-    def close(self) -> None:
-        """Finish ``ms_to_idx``, close, and rename into place."""
+    def close(self, attrs: dict[str, Any] | None = None) -> None:
+        """Write the last events, ``attrs`` (root attributes known only at the end) and ``ms_to_idx``; close, and rename into place."""
         if self._file is None:
             return
         try:
-            self._flush(whole_chunks=False)
+            self._flush()
+            for name, value in (attrs or {}).items():
+                self._file.attrs[name] = _attr_value(name, value)
             end = self._last_t if self._t_end_us is None else max(self._last_t, int(self._t_end_us) - self.t_offset_us)
             if end >= 0 and end // 1000 >= self._n_ms:
                 # Milliseconds after the last event: their first event with t >= 1000 k is "none yet", N.

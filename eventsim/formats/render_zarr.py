@@ -2,18 +2,23 @@
 
 This module is the only place that knows the layout: :class:`RenderWriter` writes it,
 :func:`open_render` reads and validates it, :func:`open_actors` reads the optional ``actors/``
-group. A sequence is written into ``render.zarr.partial`` and renamed to ``render.zarr`` only
-once every array is complete, so a reader (or a resumed run) never sees half a sequence.
+group, :func:`has_frames` says whether the 500 Hz gray frames were kept and :func:`label_gray` gives
+the gray image at label times either way. A sequence is written into ``render.zarr.partial`` and
+renamed to ``render.zarr`` only once every array is complete, so a reader (or a resumed run) never
+sees half a sequence.
 """
 
 import shutil
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
-from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec
+from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec, ZstdCodec
+from zarr.codecs.numcodecs import Delta
+from zarr.errors import ZarrUserWarning
 
 from eventsim.errors import FormatError
 from eventsim.formats.checks import check_strictly_increasing
@@ -28,6 +33,9 @@ __all__ = [
     "ACTOR_FIELDS",
     "ACTOR_KINDS",
     "render_schema",
+    "has_frames",
+    "gray_of_rgb",
+    "label_gray",
     "invalid_depth",
     "actor_table_problems",
     "ActorTracks",
@@ -39,9 +47,11 @@ __all__ = [
     "remove_path",
 ]
 
-# Format 2 added the optional ``actors/`` group; a format 1 file reads as one without it.
-RENDER_FORMAT = "eventsim-render/2"
-READABLE_FORMATS = ("eventsim-render/1", RENDER_FORMAT)
+# Format 2 added the optional ``actors/`` group; a format 1 file reads as one without it. Format 3
+# made ``intensity`` optional (the ``frames`` attribute says whether it is there) and changed codecs
+# (lossless: every format reads as the same arrays).
+RENDER_FORMAT = "eventsim-render/3"
+READABLE_FORMATS = ("eventsim-render/1", "eventsim-render/2", RENDER_FORMAT)
 RENDER_NAME = "render.zarr"
 
 VEHICLE_FIELDS = {
@@ -70,13 +80,30 @@ _LABELS_PER_CHUNK = 5
 _VEHICLE_PER_CHUNK = 10_000
 # One second of poses at 1 kHz: 50 actors make 0.8 MB before compression.
 _POSES_PER_CHUNK = 1000
+# numcodecs' delta is outside the zarr 3 specification and zarr says so each time such an array
+# opens; zarr-python reads it with numcodecs, its own dependency (docs/FORMAT.md, "Storage").
+warnings.filterwarnings("ignore", message="Numcodecs codecs are not in the Zarr version 3 specification", category=ZarrUserWarning)
+# Every layout below was chosen by measurement on 512x256 renders (perf/bench_storage.py, docs/FORMAT.md).
 # zstd level 1 inside Blosc with byte shuffle: about as fast as writing raw, several times smaller.
 _COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.shuffle),)
-# Poses are stored time-fastest (actor, coordinate, time) and bit-shuffled: a smooth track's
-# high bits repeat from one millisecond to the next, so this is 2.5-3x smaller than the default
-# (0.14 against 0.34 MB per second of driving for 50 actors; docs/FORMAT.md).
-_POSE_FILTERS = (TransposeCodec(order=(1, 2, 0)),)
-_POSE_COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.bitshuffle),)
+_LAYOUTS: dict[str, dict[str, Any]] = {
+    # Each pixel's 50 samples side by side (time last), as differences from the previous one
+    # (mod 256): neighbouring frames differ by a fraction of a pixel's motion, so most are 0 or
+    # +-1. On a town-1 drive 2.7x smaller than format 2's layout; decoding costs 37 against 16 ms per chunk.
+    "intensity": {"filters": (TransposeCodec(order=(1, 2, 0)), Delta(dtype="|u1")), "compressors": (ZstdCodec(level=1),)},
+    # 25 label images a second: zstd's higher levels cost little there and find the repeats a
+    # shuffle cannot (one-byte values); on town 1 23% and 2x smaller than format 2's.
+    "rgb": {"compressors": (ZstdCodec(level=9),)},
+    "semantic": {"compressors": (ZstdCodec(level=9),)},
+    # float32: the byte shuffle puts the exponents and high mantissa bytes together; level 3 is 14%
+    # smaller than 1 at a tenth of a second per second of driving, higher levels cost seconds.
+    "depth": {"compressors": (BloscCodec(cname="zstd", clevel=3, shuffle=BloscShuffle.shuffle),)},
+    # Poses time-fastest (actor, coordinate, time) and bit-shuffled: a smooth track's high bits
+    # repeat from one millisecond to the next, so this is 2.5-3x smaller than the default (0.14
+    # against 0.34 MB per second of driving for 50 actors).
+    f"{ACTORS}/pose": {"filters": (TransposeCodec(order=(1, 2, 0)),),
+                       "compressors": (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.bitshuffle),)},
+}
 
 
 def invalid_depth(depth_m: np.ndarray, max_depth_m: float | None = None) -> np.ndarray:
@@ -95,15 +122,16 @@ def partial_path(path: Path) -> Path:
 
 
 def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, width: int,
-                  n_actors: int | None = None) -> dict[str, tuple[Any, tuple[int, ...]]]:
+                  n_actors: int | None = None, *, frames: bool = True) -> dict[str, tuple[Any, tuple[int, ...]]]:
     """Every array of render.zarr: name -> (dtype, shape), in writing order (docs/FORMAT.md).
 
     The one definition of the layout: the writer creates these arrays, :func:`open_render` and
     ``eventsim validate`` check against them. ``n_actors`` None: a file without the optional
-    ``actors/`` group.
+    ``actors/`` group. ``frames`` False: a file without ``intensity``; its frame clock ``t_us``
+    stays (the events were made at those times).
     """
-    schema: dict[str, tuple[Any, tuple[int, ...]]] = {
-        "intensity": (np.uint8, (n_frames, height, width)),
+    schema: dict[str, tuple[Any, tuple[int, ...]]] = {"intensity": (np.uint8, (n_frames, height, width))} if frames else {}
+    schema |= {
         "t_us": (np.int64, (n_frames,)),
         "rgb": (np.uint8, (n_labels, height, width, 3)),
         "depth": (np.float32, (n_labels, height, width)),
@@ -118,6 +146,43 @@ def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, wid
             schema[f"{ACTORS}/{name}"] = (dtype, (n_actors, *trailing))
         schema[f"{ACTORS}/pose"] = (np.float32, (n_vehicle, n_actors, 4))
     return schema
+
+
+def has_frames(root: zarr.Group) -> bool:
+    """Whether the render kept its gray frames (``intensity``): always before format 3, which records it as ``frames``.
+
+    Trusts the attribute: :func:`open_render` has checked that the array is there exactly when it says so.
+    """
+    return root.attrs.get("format") != RENDER_FORMAT or root.attrs.get("frames") is not False
+
+
+def gray_of_rgb(rgb: np.ndarray) -> np.ndarray:
+    """Gray = 0.299 R + 0.587 G + 0.114 B, rounded, for (..., H, W, 3) uint8 RGB (OpenCV's fixed-point BT.601).
+
+    The format's rule: the gray frame at a label time is this of that label's ``rgb``, which is
+    how a reader gets it from a file without frames (:func:`label_gray`).
+    """
+    import cv2  # a reader of the arrays alone (eventsim convert) starts without OpenCV
+
+    rgb = np.ascontiguousarray(rgb)
+    if rgb.ndim == 3:
+        return cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    # a per-pixel rule: the images stacked as one tall image give the same bytes
+    flat = cv2.cvtColor(rgb.reshape(-1, *rgb.shape[-2:]), cv2.COLOR_RGB2GRAY)
+    return flat.reshape(rgb.shape[:-1])
+
+
+def label_gray(root: zarr.Group, labels: np.ndarray) -> np.ndarray:
+    """(n, H, W) uint8: the gray frame at each of the label indices ``labels``, with or without kept frames.
+
+    Computed from ``rgb`` (:func:`gray_of_rgb`), equal by construction to ``intensity`` at the
+    label's frame, and cheaper to read: a 5-label rgb chunk against a 50-frame intensity chunk.
+    """
+    labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+    rgb = root["rgb"]
+    if len(labels) == 0:
+        return np.zeros((0, *rgb.shape[1:3]), np.uint8)
+    return gray_of_rgb(rgb.get_orthogonal_selection((labels,)))
 
 
 def actor_table_problems(ids: np.ndarray, kind: np.ndarray, size_m: np.ndarray) -> list[str]:
@@ -147,10 +212,8 @@ def _rows_per_chunk(name: str, shape: tuple[int, ...]) -> int:
 
 
 def _codecs(name: str) -> dict[str, Any]:
-    """The filters and compressors of array ``name``."""
-    if name == f"{ACTORS}/pose":
-        return {"filters": _POSE_FILTERS, "compressors": _POSE_COMPRESSORS}
-    return {"compressors": _COMPRESSORS}
+    """The filters and compressors of array ``name``: its own layout, else Blosc zstd-1 (clocks, vehicle, actor table)."""
+    return _LAYOUTS.get(name, {"compressors": _COMPRESSORS})
 
 
 def _chunks(name: str, shape: tuple[int, ...]) -> tuple[int, ...]:
@@ -227,13 +290,15 @@ class RenderWriter:
         attrs: group attributes (town, seed, rates, camera, config...); ``format`` is added here.
         actors: the sequence's actors, whose poses :meth:`add_actors` adds at every vehicle step;
             None writes no ``actors/`` group.
+        frames: False writes no ``intensity`` (the events were made as the frames were rendered):
+            :meth:`add_frame` then records the frame's time only.
 
     Raises:
         FormatError: ``actors`` breaks the format's rules (:func:`actor_table_problems`).
     """
 
     def __init__(self, path: Path, *, height: int, width: int, n_frames: int, n_labels: int, n_vehicle: int, attrs: dict[str, Any],
-                 actors: ActorTable | None = None):
+                 actors: ActorTable | None = None, frames: bool = True):
         self.path = Path(path)
         if actors is not None and (problems := actor_table_problems(actors.ids, actors.kind, actors.size_m)):
             raise FormatError(f"{self.path}: " + "; ".join(problems))
@@ -245,12 +310,12 @@ class RenderWriter:
             remove_path(self._tmp)  # a killed run's
             self._tmp.parent.mkdir(parents=True, exist_ok=True)
             root = zarr.open_group(self._tmp, mode="w", zarr_format=3)
-            root.attrs.update({**attrs, "format": RENDER_FORMAT})
+            root.attrs.update({**attrs, "format": RENDER_FORMAT, "frames": frames})
             root.create_group("vehicle")
             n_actors = None if actors is None else len(actors.ids)
             if actors is not None:
                 root.create_group(ACTORS).attrs.update({"kinds": ACTOR_KINDS})
-            for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors).items():
+            for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors, frames=frames).items():
                 chunks = _chunks(name, shape)
                 arr = root.create_array(name, shape=shape, dtype=dtype, chunks=chunks, fill_value=0, **_codecs(name))
                 self._arrays[name] = _BufferedArray(arr, chunks[0], self.path)
@@ -260,6 +325,7 @@ class RenderWriter:
             self.abort()
             raise _os_error_naming(self.path, exc) from exc
         self._root = root
+        self._intensity = self._arrays.get("intensity")
 
     def __enter__(self) -> "RenderWriter":
         return self
@@ -275,9 +341,10 @@ class RenderWriter:
             raise
 
     def add_frame(self, t_us: int, intensity: np.ndarray) -> None:
-        """One gray frame (H, W) uint8 at time ``t_us``."""
+        """One gray frame (H, W) uint8 at time ``t_us``; of a writer without frames, the time only."""
         self._arrays["t_us"].append(np.int64(t_us))
-        self._arrays["intensity"].append(intensity)
+        if self._intensity is not None:
+            self._intensity.append(intensity)
 
     def add_label(self, t_us: int, rgb: np.ndarray, depth_m: np.ndarray, semantic: np.ndarray) -> None:
         """One label frame: rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8."""
@@ -329,7 +396,8 @@ class RenderWriter:
 def open_render(path: Path) -> zarr.Group:
     """Open ``render.zarr`` read-only and check it against the schema.
 
-    Checks the format tag (every one of READABLE_FORMATS), that every array exists with its
+    Checks the format tag (every one of READABLE_FORMATS), that ``intensity`` is there exactly
+    when the file says it kept frames (:func:`has_frames`), that every array exists with its
     dtype and consistent shapes, that ``t_us`` and ``vehicle/t_us`` strictly increase, that every
     ``label_t_us`` is an entry of ``t_us``, and, where the ``actors/`` group is there, its arrays
     and table (:func:`actor_table_problems`). Pixel values and poses are not read. Raises
@@ -407,10 +475,14 @@ def _validate(root: zarr.Group, path: Path) -> None:
     if fmt not in READABLE_FORMATS:
         raise FormatError(f"{path}: format attribute is {fmt!r}, expected one of {', '.join(map(repr, READABLE_FORMATS))} "
                           "(not an eventsim render)")
-    intensity = _get(root, path, "intensity")
-    if intensity.ndim != 3:
-        raise FormatError(f"{path}: intensity must be (T, H, W), has shape {tuple(intensity.shape)}")
-    n_frames, height, width = intensity.shape
+    frames = _frames_attr(root, path, fmt)
+    if not frames and "intensity" in root:
+        raise FormatError(f"{path}: has an intensity array but its frames attribute says the frames were not kept")
+    t_frames, rgb = _get(root, path, "t_us"), _get(root, path, "rgb")
+    if rgb.ndim != 4:
+        raise FormatError(f"{path}: rgb must be (N, H, W, 3), has shape {tuple(rgb.shape)}")
+    n_frames = t_frames.shape[0] if t_frames.ndim == 1 else -1
+    height, width = rgb.shape[1:3]
     label_t = _get(root, path, "label_t_us")
     vt = _get(root, path, "vehicle/t_us")
     n_labels = label_t.shape[0] if label_t.ndim == 1 else -1
@@ -419,13 +491,13 @@ def _validate(root: zarr.Group, path: Path) -> None:
     if ACTORS in root:
         ids = _get(root, path, f"{ACTORS}/id")
         n_actors = ids.shape[0] if ids.ndim == 1 else -1
-    for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors).items():
+    for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors, frames=frames).items():
         _check(_get(root, path, name), path, name, dtype, shape)
     if n_actors is not None:
         problems = actor_table_problems(ids[:], root[f"{ACTORS}/kind"][:], root[f"{ACTORS}/size_m"][:])
         if problems:
             raise FormatError(f"{path}: {problems[0]}")
-    t = root["t_us"][:]
+    t = t_frames[:]
     check_strictly_increasing(t, path, "t_us")
     check_strictly_increasing(vt[:], path, "vehicle/t_us")
     lt = label_t[:]
@@ -433,3 +505,13 @@ def _validate(root: zarr.Group, path: Path) -> None:
     missing = ~np.isin(lt, t)
     if missing.any():
         raise FormatError(f"{path}: label_t_us {int(lt[missing][0])} is not a frame time in t_us")
+
+
+def _frames_attr(root: zarr.Group, path: Path, fmt: str) -> bool:
+    """The ``frames`` attribute of a format 3 file (true or false); older formats always kept the frames."""
+    if fmt != RENDER_FORMAT:
+        return True
+    frames = root.attrs.get("frames")
+    if not isinstance(frames, bool):
+        raise FormatError(f"{path}: frames attribute is {frames!r}, expected true or false (whether intensity was kept)")
+    return frames

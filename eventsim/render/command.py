@@ -1,12 +1,24 @@
 """``eventsim render``: render sequences of one town into a dataset folder (a thin shell over dataset.py)."""
 
 from pathlib import Path
+from typing import Any
 
 import click
+from click.core import ParameterSource
 
+from eventsim.convert.command import CONVERT_OPTIONS, convert_options, pop_convert_config
 from eventsim.render.config import RenderConfig
 
 __all__ = ["render"]
+
+
+def _check_fused_options(ctx: click.Context, events: bool) -> None:
+    """Refuse event-model options without ``--events``: they would be silently ignored."""
+    given = [param.opts[0] for param in ctx.command.params if param.name in CONVERT_OPTIONS
+             and ctx.get_parameter_source(param.name) in (ParameterSource.COMMANDLINE, ParameterSource.ENVIRONMENT)]
+    if given and not events:
+        raise click.UsageError(f"{', '.join(given)}: options of the event model, used only with --events; add --events, "
+                               "or give them to `eventsim convert`")
 
 
 def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
@@ -36,15 +48,25 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
-def render(town: int, sequences: int, first: int, seconds: float, lead_in: float, lead_in_spread: float, root: Path, seed: int,
-           resolution: tuple[int, int], hfov: float, rate: int, label_rate: int, view_distance: float, supersample: int,
-           shadows: bool, workers: int, overwrite: bool, ray_address: str | None) -> None:
-    """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz."""
+@click.option("--events", is_flag=True, help="Convert each sequence's gray frames to events.h5 as they are rendered (the options below, "
+                                            "as `eventsim convert` takes them); the frames are then kept only with --keep-frames.")
+@click.option("--keep-frames", is_flag=True, help="With --events, keep the 500 Hz gray frames in render.zarr too (most of its "
+                                                  "size), to convert again later with other settings; without --events they are always kept.")
+@convert_options
+@click.pass_context
+def render(ctx: click.Context, town: int, sequences: int, first: int, seconds: float, lead_in: float, lead_in_spread: float,
+           root: Path, seed: int, resolution: tuple[int, int], hfov: float, rate: int, label_rate: int, view_distance: float,
+           supersample: int, shadows: bool, workers: int, overwrite: bool, ray_address: str | None, events: bool,
+           keep_frames: bool, **options: Any) -> None:
+    """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz; with
+    --events, their events.h5 too (the event-model options apply only then)."""
     from eventsim.render.dataset import render_dataset  # here: `eventsim --help` loads no zarr
 
+    _check_fused_options(ctx, events)
+    convert_config = pop_convert_config(options)
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, lead_in_spread_s=lead_in_spread, width=width, height=height,
                           hfov_deg=hfov, rate_hz=rate, label_rate_hz=label_rate, view_distance_m=view_distance or None,
-                          supersample=supersample, shadows=shadows)
+                          supersample=supersample, shadows=shadows, keep_frames=keep_frames or not events)
     render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
-                   overwrite=overwrite, ray_address=ray_address)
+                   overwrite=overwrite, ray_address=ray_address, events=convert_config if events else None)

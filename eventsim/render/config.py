@@ -8,7 +8,7 @@ import numpy as np
 from eventsim.errors import ConfigError, check_number
 from scenes.camera import CameraConfig
 
-__all__ = ["RenderConfig", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
+__all__ = ["RenderConfig", "check_keep_frames", "recorded_render_config", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
 
 # events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
 MAX_SECONDS = 3600.0
@@ -66,6 +66,10 @@ class RenderConfig:
     supersample: int = 2
     # Sun shadows (shadow maps): off by default, because they halve the 500 Hz speed on a CPU.
     shadows: bool = False
+    # Whether render.zarr keeps the 500 Hz gray frames (``intensity``). Only a fused render
+    # (``eventsim render --events``), which converts them as they are drawn, may drop them: they
+    # are most of the store and nothing but a later conversion reads them (check_keep_frames).
+    keep_frames: bool = True
 
     def __post_init__(self) -> None:
         # Every range has a documented maximum, so that no value (inf, NaN, 1e300) reaches the
@@ -90,8 +94,9 @@ class RenderConfig:
         check_number("min_pixel_radius", self.min_pixel_radius, 0, 100, unit="pixels")
         check_number("far_pixel_radius", self.far_pixel_radius, 0, 100, unit="pixels")
         _set(self, "supersample", check_number("--supersample", self.supersample, 1, MAX_SUPERSAMPLE, integer=True))
-        if not isinstance(self.shadows, bool):
-            raise ConfigError(f"shadows must be true or false, got {self.shadows!r}")
+        for name in ("shadows", "keep_frames"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         if self.view_distance_m is not None:
             try:
                 check_number("--view-distance", self.view_distance_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)
@@ -158,3 +163,21 @@ class RenderConfig:
         if unknown:
             raise ConfigError(f"unknown render settings {sorted(unknown)}; known: {sorted(names)}")
         return cls(**d)
+
+
+def recorded_render_config(d: dict[str, Any]) -> dict[str, Any]:
+    """A recorded render config (render.zarr's ``config`` attribute, dataset.json's ``configs.render``)
+    with the value a field had before it existed: ``keep_frames`` True, since every earlier render kept
+    its frames. Comparing through this keeps files written before the field up to date."""
+    return {"keep_frames": True, **d}
+
+
+def check_keep_frames(config: RenderConfig, fused: bool) -> None:
+    """Refuse a render that would drop its frames without converting them (no ``--events``).
+
+    Raises:
+        ConfigError: naming the fix.
+    """
+    if not config.keep_frames and not fused:
+        raise ConfigError("--keep-frames is only optional with --events: a render without events keeps its frames for "
+                          "`eventsim convert`; add --events to convert while rendering, or keep the frames")

@@ -6,22 +6,29 @@ an error unless ``overwrite``, a killed run resumes, ``dataset.json`` is saved a
 finished sequence, and a broken sequence (an unreadable store, a file in its place) is reported
 after the others are done. The per-sequence work is :func:`eventsim.render.sequence.render_sequence`, run in
 this process, in a pool of worker processes, or as Ray tasks (:mod:`eventsim.parallel`).
+
+With ``events`` (``eventsim render --events``) each sequence's events.h5 is written as it is
+rendered and recorded beside render.zarr, with the convert settings in ``configs.convert``, as
+``eventsim convert`` records them: a later convert with the same settings finds them up to date.
 """
 
 import logging
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from eventsim.errors import USER_ERRORS, ConfigError, FormatError, SequenceErrors, check_number
 from eventsim.formats.checks import check_writable
 from eventsim.formats.manifest import load_manifest, record_file, record_unlisted, save_manifest, sequence_key
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from eventsim.parallel import run_tasks
-from eventsim.render.config import RenderConfig
+from eventsim.render.config import RenderConfig, check_keep_frames, recorded_render_config
 from eventsim.seeds import check_master_seed
 from scenes import TOWNS
+
+if TYPE_CHECKING:
+    from eventsim.convert.config import ConvertConfig
 
 __all__ = ["render_dataset", "RenderSummary", "MAX_SEQUENCES"]
 
@@ -66,8 +73,10 @@ def _file_in_the_way(root: Path, key: str) -> Path | None:
     return None
 
 
-def _needs_render(root: Path, town: int, index: int, config: RenderConfig, master_seed: int, overwrite: bool) -> bool:
-    """Whether sequence ``index`` of ``town`` is to be rendered (False: finished earlier with these settings).
+def _needs_render(root: Path, town: int, index: int, config: RenderConfig, master_seed: int, overwrite: bool,
+                  events: "ConvertConfig | None", manifest: dict[str, Any]) -> bool:
+    """Whether sequence ``index`` of ``town`` is to be rendered (False: finished earlier with these settings and,
+    with ``events``, its events.h5 up to date for them: :func:`eventsim.convert.dataset.events_up_to_date`).
 
     Raises:
         FormatError: the sequence cannot be rendered or read as it is; the message says the fix
@@ -89,21 +98,37 @@ def _needs_render(root: Path, town: int, index: int, config: RenderConfig, maste
         attrs = open_render(path).attrs
     except FormatError as exc:
         raise FormatError(f"{exc}; {redo}") from None
-    if attrs.get("config") != config.to_dict() or attrs.get("master_seed") != master_seed:
+    recorded = attrs.get("config")
+    if not isinstance(recorded, dict) or recorded_render_config(recorded) != config.to_dict() or attrs.get("master_seed") != master_seed:
         raise ConfigError(
-            f"{path} exists with other settings (seed {attrs.get('master_seed')}, config {attrs.get('config')}): "
+            f"{path} exists with other settings (seed {attrs.get('master_seed')}, config {recorded}): "
             "pass --overwrite to replace it, or choose another --out"
         )
-    return False
+    if events is None:
+        return False
+    from eventsim.convert.dataset import events_up_to_date  # here: a render without events loads no numba or h5py
+
+    fresh = events_up_to_date(manifest, root, key, events, master_seed)
+    if not fresh:
+        log.info("%s: finished, but its events.h5 is not up to date for these convert settings: rendering it again", path)
+    return not fresh
 
 
-def _plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int,
-                 overwrite: bool) -> tuple[list[int], list[int], dict[str, str]]:
+def _record_events(manifest: dict[str, Any], root: Path, keys: list[str]) -> None:
+    """Record the events.h5 of those of sequences ``keys`` that dataset.json does not list (saved if any), as convert does."""
+    from eventsim.convert.dataset import events_entry  # here: a render without events loads no numba or h5py
+    from eventsim.formats.events_h5 import EVENTS_NAME
+
+    record_unlisted(manifest, root, keys, EVENTS_NAME, partial(events_entry, root))
+
+
+def _plan_render(root: Path, town: int, indices: range, config: RenderConfig, master_seed: int, overwrite: bool,
+                 events: "ConvertConfig | None", manifest: dict[str, Any]) -> tuple[list[int], list[int], dict[str, str]]:
     """The indices to render, those finished earlier with the same settings, and the broken sequences' messages."""
     todo, done, failures = [], [], {}
     for index in indices:
         try:
-            (todo if _needs_render(root, town, index, config, master_seed, overwrite) else done).append(index)
+            (todo if _needs_render(root, town, index, config, master_seed, overwrite, events, manifest) else done).append(index)
         except FormatError as exc:
             failures[sequence_key(town, index)] = str(exc)
     return todo, done, failures
@@ -121,6 +146,7 @@ def render_dataset(
     overwrite: bool = False,
     ray_address: str | None = None,
     progress: bool = True,
+    events: "ConvertConfig | None" = None,
 ) -> RenderSummary:
     """Render sequences ``first .. first + sequences - 1`` of ``town`` into the dataset folder ``out``.
 
@@ -141,15 +167,22 @@ def render_dataset(
         ray_address: run the sequences as Ray tasks there ('auto', HOST:PORT or 'local'); ``out``
             must then be on a file system every node shares (docs/SCALING.md).
         progress: show a progress bar.
+        events: convert each sequence as it is rendered, with these settings (``eventsim render
+            --events``): events.h5 is written beside render.zarr with the seed ``eventsim convert``
+            would use, both files and ``configs.convert`` are recorded. A finished sequence then
+            counts as done only if its events.h5 is up to date for these settings (convert's rule);
+            otherwise it is rendered again. ``config.keep_frames`` False needs it.
 
     Raises:
-        ConfigError: bad ``town``, ``sequences``, ``first`` or ``master_seed``, unwritable ``out``, or a
-            finished sequence with other settings; raised before anything is written.
+        ConfigError: bad ``town``, ``sequences``, ``first`` or ``master_seed``, unwritable ``out``,
+            ``config.keep_frames`` False without ``events``, or a finished sequence with other
+            settings; raised before anything is written.
         GLUnavailableError: no off-screen OpenGL (the message names the packages to install).
         SequenceErrors: some sequences failed; the others are finished (``summary`` says which).
         OSError: the disk filled up or a folder vanished; finished sequences are kept and recorded.
     """
     town, indices, master_seed = _check_request(town, sequences, first, master_seed)
+    check_keep_frames(config, events is not None)
     from eventsim.gl import check_gl, configure_gl
 
     configure_gl()  # before anything imports mujoco, which reads MUJOCO_GL once
@@ -159,18 +192,24 @@ def render_dataset(
     if root.exists() and not root.is_dir():
         raise ConfigError(f"{root}: a file, not a folder: choose another --out")
     manifest = load_manifest(root)
-    todo, done, failures = _plan_render(root, town, indices, config, master_seed, overwrite)
+    todo, done, failures = _plan_render(root, town, indices, config, master_seed, overwrite, events, manifest)
     check_writable(root, "choose another --out")
     manifest.setdefault("master_seed", master_seed)
     if done:
         log.info("%d finished sequence(s) of town %d skipped (--overwrite re-renders them)", len(done), town)
-    record_unlisted(manifest, root, [sequence_key(town, i) for i in done], RENDER_NAME, partial(_render_entry, root))
+    done_keys = [sequence_key(town, i) for i in done]
+    record_unlisted(manifest, root, done_keys, RENDER_NAME, partial(_render_entry, root))
+    if events is not None:
+        _record_events(manifest, root, done_keys)
     rendered = set()
     if todo:
         if ray_address is None:  # on a cluster each worker checks its own GL
             check_gl()
-        tasks = [dict(root=str(root), town=town, index=i, master_seed=master_seed, config=config.to_dict()) for i in todo]
+        tasks = [dict(root=str(root), town=town, index=i, master_seed=master_seed, config=config.to_dict(),
+                      events=None if events is None else events.to_dict()) for i in todo]
         manifest.setdefault("configs", {})["render"] = config.to_dict()
+        if events is not None:  # as convert_dataset records them, so that it finds these events up to date
+            manifest["configs"]["convert"] = {**events.to_dict(), "master_seed": master_seed}
         for kwargs, result in run_tasks(render_sequence, tasks, workers=workers, total_units=config.n_frames * len(tasks),
                                         desc=f"render town {town:02d}", ray_address=ray_address, show_progress=progress,
                                         catch=USER_ERRORS):
@@ -182,6 +221,8 @@ def render_dataset(
             manifest["sequences"].pop(key, None)
             record_file(manifest, root, key, RENDER_NAME, _render_entry(root, key))
             save_manifest(root, manifest)
+            if events is not None:  # its record was dropped above: recorded anew
+                _record_events(manifest, root, [key])
             rendered.add(kwargs["index"])
     summary = RenderSummary(rendered=tuple(sequence_key(town, i) for i in todo if i in rendered),
                             skipped=tuple(sequence_key(town, i) for i in done))

@@ -28,8 +28,20 @@ with the number of geoms drawn, so geoms are culled per frame by their bounding 
   of detail by size, so that big geoms (buildings, the far field) are drawn to the far plane while
   the many small ones (poles, signs, trees) stop at the view distance, where they image a few
   pixels at most (their appearing then changes a few pixels, not a region).
+
+The lit pass is fill-bound on llvmpipe (a textured, lit fragment costs far more than a triangle),
+and llvmpipe tests depth before it shades, so the order of the draws decides how many hidden
+fragments are shaded. MuJoCo draws the opaque geoms in the scene's order, which is the model's, so
+after ``mjv_updateScene`` the renderer sorts the scene's geoms front to back by the distance of
+their centres and puts the road layer (the world geoms lying below ``_GROUND_LAYER_TOP_M``:
+the ground, roads, markings, sidewalks and curbs, which everything else stands on and hides) last,
+in model order, with the transparent and reflective geoms, whose order MuJoCo's renderer itself reads.
+Depth does not depend on the order; the colour only where two surfaces lie at exactly the same
+depth (coplanar faces of two geoms, which the road layer's fixed order keeps as they were). The
+label passes restore the model's order first, so that the class at such a tie stays as it was.
 """
 
+import ctypes
 import math
 from dataclasses import dataclass
 
@@ -38,12 +50,27 @@ import mujoco
 import numpy as np
 
 from eventsim.errors import ConfigError, check_number
+from eventsim.formats.render_zarr import gray_of_rgb  # the format's rule for the gray frame
 from eventsim.render.config import MAX_SUPERSAMPLE
 
 __all__ = ["CameraRenderer", "Intrinsics", "intrinsics_of", "gray_of_rgb", "box_mean"]
 
 # MuJoCo's highest geom group; the culled geoms are moved there and the group is switched off.
 _HIDDEN_GROUP = mujoco.mjNGROUP - 1
+
+# World geoms whose top lies below this height (m) form the road layer, drawn last (module docstring).
+_GROUND_LAYER_TOP_M = 0.3
+
+# struct mjvGeom of MuJoCo 4 (include/mujoco/mjvisualize.h), to reorder a scene's geoms in place;
+# checked against the bindings' own field addresses when a renderer is made (_scene_geoms).
+_MJVGEOM = np.dtype([
+    ("type", "<i4"), ("dataid", "<i4"), ("objtype", "<i4"), ("objid", "<i4"), ("category", "<i4"),
+    ("matid", "<i4"), ("texid", "<i4"), ("texuniform", "<i4"), ("texcoord", "<i4"), ("segid", "<i4"),
+    ("size", "<f4", 3), ("pos", "<f4", 3), ("mat", "<f4", 9), ("rgba", "<f4", 4),
+    ("emission", "<f4"), ("specular", "<f4"), ("shininess", "<f4"), ("reflectance", "<f4"),
+    ("texrepeat", "<f4", 2), ("castshadow", "u1"), ("label", "S100"),
+    ("camdist", "<f4"), ("modelrbound", "<f4"), ("transparent", "u1"),
+], align=True)
 
 
 @dataclass(frozen=True)
@@ -70,11 +97,6 @@ def intrinsics_of(model: mujoco.MjModel, camera_id: int, width: int, height: int
     fovy = np.deg2rad(model.cam_fovy[camera_id])
     f = (height / 2.0) / np.tan(fovy / 2.0)
     return Intrinsics(width=width, height=height, fx=float(f), fy=float(f), cx=width / 2.0, cy=height / 2.0)
-
-
-def gray_of_rgb(rgb: np.ndarray) -> np.ndarray:
-    """Gray = 0.299 R + 0.587 G + 0.114 B, rounded, for (..., 3) uint8 RGB (OpenCV's fixed-point BT.601)."""
-    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
 def box_mean(image: np.ndarray, s: int) -> np.ndarray:
@@ -169,6 +191,9 @@ class CameraRenderer:
         self._option = mujoco.MjvOption()
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
+        self._geoms = _scene_geoms(self._scene)
+        self._ground = _ground_layer(model)
+        self._order = np.arange(0)  # the draw order of the scene's geoms, indices into the model's order
         self._scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = bool(fog)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         self._shadows = bool(shadows)
@@ -236,6 +261,7 @@ class CameraRenderer:
         """
         self._update(data)
         rgb = self._lit_rgb()
+        self._model_order()
         if self._ss > 1 or self._shadows:
             # Otherwise the lit pass was drawn at the output size and its depth buffer is the depth.
             self._render(self._rect, shadows=False)
@@ -256,13 +282,33 @@ class CameraRenderer:
         """(H, W, 3) uint8 RGB of the lit pass, top row first, supersampled and averaged down."""
         self._render(self._rect_ss, shadows=self._shadows)
         mujoco.mjr_readPixels(self._rgb_ss, None, self._rect_ss, self._context)
-        return box_mean(self._rgb_ss[::-1], self._ss).copy()
+        # Averaging before the flip moves 1/s^2 of the bytes (each block's rows stay a block).
+        return np.ascontiguousarray(box_mean(self._rgb_ss, self._ss)[::-1])
 
     def _update(self, data: mujoco.MjData) -> None:
         if self._context is None:
             raise RuntimeError("CameraRenderer is closed")
         self._cull(data)
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        self._front_to_back(data.cam_xpos[self._cam_id])
+
+    def _front_to_back(self, camera_pos: np.ndarray) -> None:
+        """Reorder the scene's geoms for the lit pass (module docstring); remember the order."""
+        geoms = self._geoms[: self._scene.ngeom]
+        model_geom = geoms["objtype"] == mujoco.mjtObj.mjOBJ_GEOM
+        # mjr_render's own rules: alpha below 0.995 is transparent (drawn sorted, after the rest),
+        # and only the first reflective geom of the scene reflects.
+        last = ~model_geom | (geoms["rgba"][:, 3] < 0.995) | (geoms["reflectance"] > 0)
+        last[model_geom] |= self._ground[geoms["objid"][model_geom]]
+        rel = geoms["pos"] - camera_pos.astype(np.float32)
+        self._order = np.argsort(np.where(last, np.inf, np.einsum("ij,ij->i", rel, rel)), kind="stable")
+        geoms[:] = geoms[self._order]
+
+    def _model_order(self) -> None:
+        """Put the scene's geoms back in the order mjv_updateScene made."""
+        geoms = self._geoms[: self._scene.ngeom]
+        geoms[self._order] = geoms.copy()
+        self._order = np.arange(len(geoms))
 
     def _cull(self, data: mujoco.MjData) -> None:
         idx = self._cullable
@@ -319,6 +365,41 @@ class CameraRenderer:
             if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
                 lut[g.segid + 1] = g.objid
         return lut[np.minimum(segid, len(lut) - 1)]
+
+
+def _scene_geoms(scene: mujoco.MjvScene) -> np.ndarray:
+    """(maxgeom,) structured view (_MJVGEOM) of the scene's geom buffer, to reorder it in place.
+
+    The bindings hand out one geom at a time; a per-geom Python loop would cost more than the sort
+    saves. The layout is checked against the bindings: a RuntimeError names the fix if it differs.
+    """
+    mismatch = RuntimeError(f"MuJoCo {mujoco.__version__}'s mjvGeom differs from the renderer's _MJVGEOM: update it from mjvisualize.h")
+    first = scene.geoms[0]
+    base = first.size.ctypes.data - _MJVGEOM.fields["size"][1]
+    if scene.geoms[1].size.ctypes.data - first.size.ctypes.data != _MJVGEOM.itemsize or any(
+            getattr(first, f).ctypes.data - base != _MJVGEOM.fields[f][1] for f in ("pos", "mat", "rgba", "texrepeat")):
+        raise mismatch
+    view = np.frombuffer((ctypes.c_uint8 * (_MJVGEOM.itemsize * scene.maxgeom)).from_address(base), dtype=_MJVGEOM)
+    scalars = ("type", "dataid", "objtype", "objid", "category", "matid", "segid", "reflectance", "transparent")
+    for value, name in enumerate(scalars, start=1):
+        setattr(first, name, value)
+    found = [view[0][name] for name in scalars]
+    for name in scalars:
+        setattr(first, name, 0)
+    if found != list(range(1, len(scalars) + 1)):
+        raise mismatch
+    return view
+
+
+def _ground_layer(model: mujoco.MjModel) -> np.ndarray:
+    """(ngeom,) bool: the planes and the world geoms whose bounding box lies below _GROUND_LAYER_TOP_M."""
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    up = data.geom_xmat.reshape(-1, 3, 3)[:, 2, :]  # world height of each geom axis
+    centre, half = model.geom_aabb[:, :3], model.geom_aabb[:, 3:]
+    top = data.geom_xpos[:, 2] + np.einsum("ij,ij->i", up, centre) + np.einsum("ij,ij->i", np.abs(up), half)
+    world = model.geom_bodyid == 0
+    return (model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) | (world & (top < _GROUND_LAYER_TOP_M))
 
 
 def _frustum_normals_camera_frame(k: Intrinsics) -> np.ndarray:

@@ -3,10 +3,16 @@
 :func:`render_sequence` is the per-sequence task that ``eventsim render`` runs in a worker
 process (or in the command's own process with one worker). Its output depends on its arguments
 alone: the seed comes from (master seed, town, index), never from the worker or the order.
+
+With ``events`` (``eventsim render --events``) each gray frame also goes, as it is rendered, to
+the converter ``eventsim convert`` runs (:class:`eventsim.convert.sequence.SequenceConverter`),
+with the seed convert would draw, so events.h5 holds the same events as render then convert,
+without the frames being stored and read back.
 """
 
 import logging
 import platform
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -19,12 +25,12 @@ import numpy as np  # noqa: E402
 
 import scenes  # noqa: E402
 from eventsim import __version__
-from eventsim.formats.manifest import sequence_key  # noqa: E402
-from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter  # noqa: E402
+from eventsim.formats.manifest import file_digest, sequence_key  # noqa: E402
+from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter, gray_of_rgb  # noqa: E402
 from eventsim.parallel import Progress  # noqa: E402
-from eventsim.render.config import RenderConfig  # noqa: E402
-from eventsim.render.renderer import CameraRenderer, gray_of_rgb  # noqa: E402
-from eventsim.seeds import sequence_seed  # noqa: E402
+from eventsim.render.config import RenderConfig, check_keep_frames  # noqa: E402
+from eventsim.render.renderer import CameraRenderer  # noqa: E402
+from eventsim.seeds import STAGE_CONVERT, sequence_seed  # noqa: E402
 
 __all__ = ["render_sequence", "sequence_attrs", "camera_renderer", "weather_fog"]
 
@@ -80,13 +86,71 @@ def camera_renderer(model: mujoco.MjModel, config: RenderConfig, weather: dict) 
                           supersample=config.supersample, shadows=config.shadows)
 
 
+class _FusedEvents:
+    """The conversion of one sequence's gray frames as they are rendered into ``folder``'s events.h5: a
+    SequenceConverter, started on the first frame.
+
+    A context manager that aborts (deletes the partial file) only when left through an exception, so
+    that it can sit inside the RenderWriter's block, deleting its file before the writer deletes the
+    folders it made, and still be closed after the writer has renamed render.zarr into place.
+    """
+
+    def __init__(self, folder: Path, config: dict[str, Any], *, seed: int, t_end_us: int, extra_attrs: dict[str, Any], where: str):
+        # here: a render without events loads no numba or h5py
+        from eventsim.convert.config import ConvertConfig
+        from eventsim.formats.events_h5 import EVENTS_NAME
+
+        self._config = ConvertConfig.from_dict(config)
+        self._args = dict(seed=seed, t_end_us=t_end_us, extra_attrs=extra_attrs, where=where)
+        self._path = folder / EVENTS_NAME
+        self._converter: Any = None
+
+    def __enter__(self) -> "_FusedEvents":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+
+    def add(self, t_us: int, gray: np.ndarray) -> None:
+        """The next gray frame (H, W) uint8 at ``t_us``."""
+        if self._converter is None:
+            from eventsim.convert.sequence import SequenceConverter
+
+            self._converter = SequenceConverter(self._path, gray, t_us, config=self._config, **self._args)
+        else:
+            self._converter.add(gray[None], np.array([t_us], np.int64))
+
+    def close(self, source_sha256: str) -> dict[str, Any]:
+        """Write events.h5 (its ``source_sha256``: the finished render.zarr's) and rename it into place."""
+        try:
+            return self._converter.close(source_sha256=source_sha256)
+        except BaseException:
+            self.abort()
+            raise
+
+    def abort(self) -> None:
+        """Delete the partial events file, if any (idempotent)."""
+        if self._converter is not None:
+            self._converter.abort()
+
+
 def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
-                    progress: Progress | None = None) -> str:
+                    events: dict[str, Any] | None = None, progress: Progress | None = None) -> str:
     """Render sequence ``index`` of ``town`` into ``root/townNN/seq_NNNN/render.zarr``; return its path.
 
-    The store is written under a temporary name and renamed when complete.
+    The store is written under a temporary name and renamed when complete. With ``events`` (a
+    ConvertConfig's dict) the frames are converted as they are rendered into events.h5 beside it,
+    with the seed and attributes ``eventsim convert`` gives it (its seed ``sequence_seed(...,
+    STAGE_CONVERT)``, its ``source_sha256`` the finished render.zarr's digest, as dataset.json
+    records it), so a later convert finds it up to date. events.h5 is renamed into place after
+    render.zarr; a failure before leaves no events file.
+
+    Raises:
+        ConfigError: ``config`` drops the frames (keep_frames False) without ``events``.
     """
     cfg = RenderConfig.from_dict(config)
+    check_keep_frames(cfg, events is not None)
     seed = sequence_seed(master_seed, town, index)
     split = scenes.town_split(town, index)
     camera = cfg.camera()
@@ -100,28 +164,42 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
         driver.step()
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
-    with camera_renderer(model, cfg, scene.weather) as renderer:
-        attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
-                               config=cfg, model=model, renderer=renderer, scene=scene)
-        with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
-                          n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors()) as writer:
-            for step in range(cfg.n_vehicle):
-                if step:
-                    driver.step()
-                t_us = step * cfg.step_us
-                writer.add_vehicle(t_us, driver.vehicle_state())
-                writer.add_actors(driver.actor_poses())
-                if step % cfg.steps_per_frame:
-                    continue
-                driver.sync_visuals()  # mocap bodies and lamps are moved only for a render
-                if (step // cfg.steps_per_frame) % cfg.frames_per_label == 0:
-                    rgb, depth, semantic = renderer.labels(data)
-                    writer.add_label(t_us, rgb, depth, semantic)
-                    gray = gray_of_rgb(rgb)
-                else:
-                    gray = renderer.gray(data)
-                writer.add_frame(t_us, gray)
-                if progress is not None:
-                    progress(1)
+    fused = None if events is None else _FusedEvents(
+        out.parent, events, seed=sequence_seed(master_seed, town, index, stage=STAGE_CONVERT),
+        t_end_us=(cfg.n_frames - 1) * cfg.steps_per_frame * cfg.step_us, extra_attrs={"town": town, "sequence": index}, where=str(out))
+    try:
+        with camera_renderer(model, cfg, scene.weather) as renderer:
+            attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
+                                   config=cfg, model=model, renderer=renderer, scene=scene)
+            # the converter inside the writer's block: on an error its partial file goes before the writer removes its folders
+            with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
+                              n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors(), frames=cfg.keep_frames) as writer, \
+                    fused or nullcontext():
+                for step in range(cfg.n_vehicle):
+                    if step:
+                        driver.step()
+                    t_us = step * cfg.step_us
+                    writer.add_vehicle(t_us, driver.vehicle_state())
+                    writer.add_actors(driver.actor_poses())
+                    if step % cfg.steps_per_frame:
+                        continue
+                    driver.sync_visuals()  # mocap bodies and lamps are moved only for a render
+                    if (step // cfg.steps_per_frame) % cfg.frames_per_label == 0:
+                        rgb, depth, semantic = renderer.labels(data)
+                        writer.add_label(t_us, rgb, depth, semantic)
+                        gray = gray_of_rgb(rgb)
+                    else:
+                        gray = renderer.gray(data)
+                    writer.add_frame(t_us, gray)
+                    if fused is not None:
+                        fused.add(t_us, gray)
+                    if progress is not None:
+                        progress(1)
+        if fused is not None:  # render.zarr is complete and in place: its digest is what the events come from
+            fused.close(file_digest(out)["sha256"])
+    except BaseException:
+        if fused is not None:  # the render's own close failed after the last frame (idempotent otherwise)
+            fused.abort()
+        raise
     log.debug("rendered %s", out)
     return str(out)

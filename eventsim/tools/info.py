@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from eventsim.errors import FormatError
-from eventsim.formats.render_zarr import open_render
+from eventsim.formats.render_zarr import has_frames, open_render
 from eventsim.tools.dataset import SequenceRef, find_sequences
 
 __all__ = ["sequence_info", "dataset_info", "format_info"]
@@ -42,7 +42,7 @@ def _label_stats(root: Any, max_depth_m: float) -> dict[str, Any]:
 
 
 def sequence_info(ref: SequenceRef) -> dict[str, Any]:
-    """Duration, frame and label counts, events and rate, contrast thresholds, depth range, classes.
+    """Duration, frame and label counts (and whether the frames were kept), events and rate, contrast thresholds, depth range, classes.
 
     Raises FormatError if the sequence's render.zarr is missing or off-schema.
     """
@@ -68,6 +68,7 @@ def sequence_info(ref: SequenceRef) -> dict[str, Any]:
         "resolution": f"{cam.get('width')}x{cam.get('height')}",
         "duration_s": duration_s,
         "frames": n_frames,
+        "frames_kept": has_frames(root),
         "render_rate_hz": rate,
         "labels": root["label_t_us"].shape[0],
         "label_rate_hz": attrs.get("label_rate_hz"),
@@ -159,7 +160,8 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         dr = "depth n/a" if s["depth_min_m"] is None else f"depth {s['depth_min_m']:.1f}-{s['depth_max_m']:.1f} m"
         top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
         lines.append(
-            f"  {s['key']} [{s['split']}] {s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz, "
+            f"  {s['key']} [{s['split']}] {s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz"
+            f"{'' if s['frames_kept'] else ' (not kept)'}, "
             f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "
             f"(far {100 * s['far_fraction']:.0f}%), {top}"
         )

@@ -9,13 +9,15 @@ find and reports each as ``path: reason``. Checks, per sequence:
 * confinement: a symbolic link inside the dataset that leads out of it is reported and not
   followed, so nothing outside the dataset folder is opened or hashed.
 * ``render.zarr``: format tag; every array present with its dtype and a shape consistent with the
-  others; every chunk decodes; ``t_us``, ``label_t_us`` and ``vehicle/t_us`` strictly increase;
-  every label time is a frame time; depth finite and in (0, max_depth_m]; class ids known. Where
+  others (``intensity`` only where the file kept its frames: ``has_frames``); every chunk
+  decodes; ``t_us``, ``label_t_us`` and ``vehicle/t_us`` strictly increase; every label time is a
+  frame time; depth finite and in (0, max_depth_m]; class ids known. Where
   the optional ``actors/`` group is there: its arrays likewise, actor ids unique, kinds and
   classes known, box sizes finite and > 0, every pose finite.
 * ``events.h5``: datasets present with the DSEC dtypes and equal lengths; events sorted by time
   and inside the sensor; polarity 0/1; ``ms_to_idx[k]`` is the first event with t >= 1000 k;
-  events inside the render clock; sensor size equal to the camera's.
+  events inside the render clock; sensor size equal to the camera's. A sequence rendered without
+  its frames must have one: nothing else can make its events.
 """
 
 import os
@@ -29,7 +31,7 @@ from eventsim.errors import FormatError
 from eventsim.formats.checks import order_violation
 from eventsim.formats.events_h5 import EVENT_FIELDS, EVENTS_FORMAT, EVENTS_NAME, EVENTS_SCHEMA, format_tag, open_events_file
 from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest
-from eventsim.formats.render_zarr import (ACTORS, READABLE_FORMATS, RENDER_NAME, actor_table_problems, invalid_depth,
+from eventsim.formats.render_zarr import (ACTORS, READABLE_FORMATS, RENDER_NAME, actor_table_problems, has_frames, invalid_depth,
                                          open_render_group, render_schema)
 from eventsim.tools.dataset import SequenceRef, find_sequences
 
@@ -85,8 +87,11 @@ def _open_arrays(rep: _Report, path: Path) -> tuple[dict[str, Any], dict[str, An
     attrs = dict(root.attrs)
     if attrs.get("format") not in READABLE_FORMATS:
         rep.add(path, f"format attribute is {attrs.get('format')!r}, expected one of {', '.join(map(repr, READABLE_FORMATS))}")
+    frames = has_frames(root)
+    if not frames and "intensity" in root:
+        rep.add(path, "has an intensity array but its frames attribute says the frames were not kept")
     arrays: dict[str, Any] = {}
-    for name in render_schema(0, 0, 0, 0, 0, 0 if ACTORS in root else None):
+    for name in render_schema(0, 0, 0, 0, 0, 0 if ACTORS in root else None, frames=frames):
         try:
             arr = root[name]
         except KeyError:
@@ -242,7 +247,7 @@ def validate_render(path: Path, rep: _Report | None = None) -> tuple[list[Proble
     _check_clocks(rep, path, values)
     facts = None
     if "t_us" in values and sizes["W"] is not None:
-        facts = {"t_us": values["t_us"], "width": sizes["W"], "height": sizes["H"]}
+        facts = {"t_us": values["t_us"], "width": sizes["W"], "height": sizes["H"], "frames": "intensity" in arrays}
     return rep.problems, facts
 
 
@@ -475,4 +480,7 @@ def validate_dataset(root: Path, *, checksums: bool = True) -> list[Problem]:
             rep.add(ref.render_path, "missing (every sequence has one)")
         if ref.events_path.exists() and not _reaches_out(ref.events_path, links):
             validate_events(ref.events_path, facts, rep)
+        elif facts is not None and not facts["frames"]:
+            rep.add(ref.events_path, "missing, and its render.zarr was rendered without frames (--events without --keep-frames), "
+                                     "so nothing can make it: render the sequence again with `eventsim render --overwrite --events`")
     return rep.problems

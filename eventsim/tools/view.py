@@ -1,7 +1,7 @@
 """``eventsim view``: a preview video (mp4) and a contact sheet (PNG) of one sequence.
 
 Each picture is four tiles side by side at one label time: the events of the window ending
-there (blue = brighter, red = darker, on white), the gray frame, the depth colour map (log
+there (blue = brighter, red = darker, on white), the gray frame (``label_gray``: kept frames or not), the depth colour map (log
 scale, near = bright, far black) and the semantic labels in CARLA's palette, with the time and
 the event count written below.
 """
@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from eventsim.errors import ConfigError
-from eventsim.formats.render_zarr import open_render
+from eventsim.formats.render_zarr import label_gray, open_render
 from eventsim.tools.dataset import SequenceRef
 from eventsim.viz import colorize_depth, colorize_semantic, side_by_side
 
@@ -103,12 +103,11 @@ def make_preview(ref: SequenceRef, out_prefix: Path, *, window_ms: float | None 
     if window_us <= 0:
         raise ConfigError(f"--window-ms must be at least 0.001 (one microsecond), got {window_ms}")
     fps = label_rate if fps is None else fps
-    t_frames = root["t_us"][:]
+    n_frames = root["t_us"].shape[0]
     label_t = root["label_t_us"][:]
     n, h, w = root["depth"].shape
     scale = scale or _auto_scale(h)
     max_depth = float(attrs.get("max_depth_m", 1000.0))
-    frame_of_label = np.searchsorted(t_frames, label_t)
     out_prefix = Path(out_prefix)
     try:
         out_prefix.parent.mkdir(parents=True, exist_ok=True)
@@ -129,7 +128,7 @@ def make_preview(ref: SequenceRef, out_prefix: Path, *, window_ms: float | None 
             for k in range(n):
                 t = int(label_t[k])
                 ev = reader.slice(t - window_us, t) if reader is not None else None
-                pic = preview_frame(ev, root["intensity"][int(frame_of_label[k])], root["depth"][k], root["semantic"][k],
+                pic = preview_frame(ev, label_gray(root, np.array([k]))[0], root["depth"][k], root["semantic"][k],
                                     t_us=t, window_us=window_us, max_depth_m=max_depth, scale=scale)
                 if writer is None:
                     writer = cv2.VideoWriter(str(_partial(video_path)), cv2.VideoWriter_fourcc(*"mp4v"), fps, (pic.shape[1], pic.shape[0]))
@@ -146,7 +145,7 @@ def make_preview(ref: SequenceRef, out_prefix: Path, *, window_ms: float | None 
         weather = attrs.get("weather")
         weather = weather.get("name", weather.get("preset", "")) if isinstance(weather, dict) else weather
         title = _caption(np.zeros((0, sheet[0].shape[1], 3), np.uint8),
-                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {len(t_frames)} frames @ {attrs['render_rate_hz']} Hz, weather {weather}")])
+                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {n_frames} frames @ {attrs['render_rate_hz']} Hz, weather {weather}")])
         if not cv2.imwrite(str(_partial(sheet_path)), cv2.cvtColor(np.concatenate([title, *sheet], axis=0), cv2.COLOR_RGB2BGR)):
             raise ConfigError(f"{sheet_path}: OpenCV could not write the contact sheet (a full disk?); choose another folder with --out")
         os.replace(_partial(video_path), video_path)
