@@ -34,7 +34,7 @@ from benchmark.profiles import PROFILES, DataSpec, Profile
 from eventsim.convert import ConvertConfig, convert_dataset
 from eventsim.errors import SequenceErrors
 from eventsim.formats.events_h5 import EVENTS_NAME
-from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest, verify_recorded
+from eventsim.formats.manifest import MANIFEST_NAME, file_digest, load_manifest, sequence_key, verify_recorded
 from eventsim.formats.render_zarr import RENDER_NAME
 from eventsim.render import render_dataset
 from eventsim.render.config import recorded_render_config
@@ -62,9 +62,10 @@ def manifest_sha256(root: Path) -> str:
     return file_digest(Path(root) / MANIFEST_NAME)["sha256"]
 
 
-def expected_render_config(spec: DataSpec, *, keep_frames: bool = False) -> dict[str, Any]:
-    """The resolved render config the render stage records for ``spec`` (dataset.json ``configs.render``)."""
-    return spec.render_config(keep_frames=keep_frames).to_dict()
+def expected_render_config(spec: DataSpec, town: int = 1, *, keep_frames: bool = False) -> dict[str, Any]:
+    """The resolved render config the render stage records for ``spec``'s ``town`` (each sequence's
+    ``render_config`` in dataset.json, and ``configs.render`` for the town rendered last)."""
+    return spec.render_config(town, keep_frames=keep_frames).to_dict()
 
 
 def _recorded_render(manifest: dict[str, Any]) -> Optional[dict[str, Any]]:
@@ -74,8 +75,9 @@ def _recorded_render(manifest: dict[str, Any]) -> Optional[dict[str, Any]]:
 
 
 def _rendered_for(have: Optional[dict[str, Any]], spec: DataSpec) -> bool:
-    """Whether render config ``have`` is ``spec``'s, with the frames kept or not."""
-    return have is not None and any(have == expected_render_config(spec, keep_frames=k) for k in (False, True))
+    """Whether render config ``have`` is one of ``spec``'s towns', with the frames kept or not."""
+    return have is not None and any(have == expected_render_config(spec, town, keep_frames=k)
+                                    for town, _ in spec.towns() for k in (False, True))
 
 
 def _made_for(manifest: dict[str, Any]) -> Optional[str]:
@@ -151,7 +153,7 @@ def check_dataset(root: Path, spec: Optional[DataSpec] = None, *, verify: bool =
         have = _recorded_render(manifest)
         if not _rendered_for(have, spec):
             raise DatasetError(f"{root}: rendered with {have}, the profile needs {expected_render_config(spec)} (frames kept "
-                               "or not); pass another --data folder or delete this one")
+                               "or not; town 5's seconds may differ); pass another --data folder or delete this one")
         for key, split in spec.expected_sequences().items():
             if key not in sequences:
                 raise DatasetError(f"{root}: sequence {key} missing from the manifest")
@@ -172,13 +174,14 @@ def _check_profile_sequences(manifest: dict[str, Any], root: Path, spec: DataSpe
 
     The render stage would refuse it too, but only on reaching its town, after the towns before.
     """
-    want = expected_render_config(spec, keep_frames=keep_frames)
-    for key in spec.expected_sequences():
-        seq = manifest.get("sequences", {}).get(key, {})
-        have = seq.get("render_config", want)
-        if not isinstance(have, dict) or recorded_render_config(have) != want or seq.get("master_seed", spec.seed) != spec.seed:
-            raise DatasetError(f"{root / key}: rendered with other settings than the profile's (seed {seq.get('master_seed')}, "
-                               f"config {seq.get('render_config')}); delete it (the run renders it again) or pass another --data")
+    for town, n in spec.towns():
+        want = expected_render_config(spec, town, keep_frames=keep_frames)
+        for key in (sequence_key(town, i) for i in range(n)):
+            seq = manifest.get("sequences", {}).get(key, {})
+            have = seq.get("render_config", want)
+            if not isinstance(have, dict) or recorded_render_config(have) != want or seq.get("master_seed", spec.seed) != spec.seed:
+                raise DatasetError(f"{root / key}: rendered with other settings than the profile's (seed {seq.get('master_seed')}, "
+                                   f"config {seq.get('render_config')}); delete it (the run renders it again) or pass another --data")
 
 
 def ensure_dataset(root: Path, spec: DataSpec, *, verify: bool = True, keep_frames: bool = False) -> dict[str, Any]:
@@ -201,11 +204,11 @@ def ensure_dataset(root: Path, spec: DataSpec, *, verify: bool = True, keep_fram
         _check_profile_sequences(load_manifest(root), root, spec, keep_frames)
     stages: dict[str, Any] = {}
     start = time.perf_counter()
-    config, events = spec.render_config(keep_frames=keep_frames), ConvertConfig()
+    events = ConvertConfig()
     try:
         rendered = [key for town, n in spec.towns()
-                    for key in render_dataset(config, root, town=town, sequences=n, master_seed=spec.seed, workers=spec.workers,
-                                              events=events).rendered]
+                    for key in render_dataset(spec.render_config(town, keep_frames=keep_frames), root, town=town, sequences=n,
+                                              master_seed=spec.seed, workers=spec.workers, events=events).rendered]
         stages["render_s"] = time.perf_counter() - start  # the conversion included: it runs as the frames are rendered
         start = time.perf_counter()
         converted = convert_dataset(root, events, master_seed=spec.seed, workers=spec.workers, verify=verify).converted

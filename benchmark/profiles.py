@@ -8,8 +8,8 @@ Three profiles (frozen dataclasses, validated on creation, ``to_dict`` for the r
   27,000 iterations, one seed. Meant for a GPU.
 * ``quick`` (default): sized from measurements so that data generation, the training of all five
   models and the evaluation finish within 60 minutes on a 2-core CPU without GPU (README, "Benchmark").
-  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders, 64x128 crops), two
-  seeds; one change to the loss, lambda = 0.5 in the SI term (see ``Profile.si_lambda`` and the README).
+  Same architectures and protocol, narrower (base 8) and smaller (160x80 renders at 250 Hz, 64x128
+  crops), two seeds, trained two at a time; one change to the loss, lambda = 0.5 in the SI term (see ``Profile.si_lambda`` and the README).
 * ``smoke``: a couple of minutes, used by the tests; tiny everything, shorter samples.
 
 The training protocol is fixed by the paper and shared by all profiles: packages of K = 5 voxel grids
@@ -48,6 +48,9 @@ class DataSpec:
     train_sequences: int = 2  # per training town
     town5_sequences: int = 4  # indices 0 .. n-1, val and test alternating (scenes.town_split)
     seconds: float = 4.0
+    # town 5's recordings (validation and test) may be longer than the training clips: at 1 Hz a 4 s
+    # recording holds 3 one-second blocks, so the frame index would stand for the position in it
+    town5_seconds: Optional[float] = None  # None: ``seconds``
     width: int = 160
     height: int = 80
     rate_hz: int = 500
@@ -63,9 +66,16 @@ class DataSpec:
             raise ValueError(f"train_towns must be a subset of (1, 2, 3), got {self.train_towns}")
         if self.train_sequences < 1 or self.town5_sequences < 2:
             raise ValueError(f"need >= 1 training sequence per town and >= 2 town-5 sequences (one val, one test), got {self.train_sequences}, {self.town5_sequences}")
+        if self.town5_seconds is not None and not self.town5_seconds > 0:
+            raise ValueError(f"town5_seconds must be > 0 or None (the same as seconds), got {self.town5_seconds}")
 
-    def render_config(self, *, keep_frames: bool = False) -> "RenderConfig":
-        """The render settings of every town (the rest are RenderConfig's defaults).
+    def seconds_of(self, town: int) -> float:
+        """The length of ``town``'s recordings: ``town5_seconds`` for town 5 where set, else ``seconds``."""
+        return self.town5_seconds if town == 5 and self.town5_seconds is not None else self.seconds
+
+    def render_config(self, town: int = 1, *, keep_frames: bool = False) -> "RenderConfig":
+        """The render settings of ``town`` (the rest are RenderConfig's defaults): the same for every
+        town but the recordings' length (:meth:`seconds_of`).
 
         ``keep_frames``: the benchmark renders with events (``eventsim render --events``) and keeps
         the 500 Hz frames only when asked (``benchmark run --keep-frames``): nothing it does reads
@@ -73,7 +83,7 @@ class DataSpec:
         """
         from eventsim.render.config import RenderConfig  # here, not at the top: `benchmark --help` loads no zarr
 
-        return RenderConfig(seconds=self.seconds, width=self.width, height=self.height, rate_hz=self.rate_hz,
+        return RenderConfig(seconds=self.seconds_of(town), width=self.width, height=self.height, rate_hz=self.rate_hz,
                             label_rate_hz=self.label_rate_hz, shadows=self.shadows, keep_frames=keep_frames)
 
     def towns(self) -> tuple[tuple[int, int], ...]:
@@ -129,7 +139,13 @@ class Profile:
     precision: str = "fp32"  # or "bf16": autocast to bfloat16 in training and evaluation (a GPU's fast path)
     channels_last: bool = False  # NHWC weights and activations (the fast cuDNN convolutions)
     loader_workers: int = 0  # processes assembling batches ahead of the training loop (0: the loop does it)
-    threads: int = 1  # torch intra-op threads (docs/PERFORMANCE.md: 2 win on an idle 2-core VM, lose badly on a busy one)
+    # On a CPU, ``train_workers`` models (or seeds) train at once, each alone in a worker process with
+    # ``threads`` torch threads, so the weights do not depend on how many train beside it. One thread
+    # per process: with two or more, a training iteration waits at every operation for the slowest
+    # thread, and on a 2-core machine running anything else that is up to 35x slower (docs/PERFORMANCE.md,
+    # "Thread settings"); one thread per core gives the same work per second on an idle machine.
+    threads: int = 1  # torch intra-op threads per training process, and of the evaluation
+    train_workers: int = 1  # training processes at once on a CPU (a GPU trains one model at a time)
     notes: str = ""
 
     def __post_init__(self) -> None:
@@ -151,7 +167,10 @@ class Profile:
                 raise ValueError(f"Profile.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.loader_workers < 0:
             raise ValueError(f"Profile.loader_workers must be >= 0, got {self.loader_workers}")
-        problem = self.unfit(width=self.data.width, height=self.data.height, seconds=self.data.seconds,
+        if self.threads < 1 or self.train_workers < 1:
+            raise ValueError(f"Profile.threads and train_workers must be >= 1, got {self.threads}, {self.train_workers}")
+        problem = self.unfit(width=self.data.width, height=self.data.height,
+                             seconds=min(self.data.seconds_of(t) for t, _ in self.data.towns()),
                              label_rate_hz=self.data.label_rate_hz)
         if problem:
             raise ValueError(f"profile {self.name}: {problem}")
@@ -214,12 +233,15 @@ PROFILES: dict[str, Profile] = {
     ),
     "quick": Profile(
         name="quick",
-        data=DataSpec(train_sequences=6, town5_sequences=8, seconds=4.0, width=160, height=80, workers=2),
+        # 500 Hz would double the render time for little: at 160x80 a 4 ms frame step moves the image less
+        # (in pixels) than the paper's 2 ms at 512x256, and the voxel grids of a 250 Hz and a 500 Hz render
+        # of the same drive correlate at 0.98-0.99 per 8 ms bin (README, Benchmark)
+        data=DataSpec(train_sequences=7, town5_sequences=10, seconds=4.0, town5_seconds=8.0, width=160, height=80, rate_hz=250,
+                      workers=2),
         base_channels=8,
         crop=(64, 128),
         batch_size=2,
-        # one seed until the quick profile is re-sized (issue 15): two double the ~35 min of training
-        seeds=(0,),
+        seeds=(0, 1),
         lr=1e-3,
         lr_halve_every=150,  # half-way, as the released 100 of 201 epochs
         si_lambda=0.5,
@@ -228,18 +250,22 @@ PROFILES: dict[str, Profile] = {
         checkpoint_every=25,
         val_every=50,
         # measured (README, Benchmark): overlapping validation samples of a recording score alike (neighbours'
-        # checkpoint differences correlate at 0.98-0.99), so 2 per 4 s recording, covering it, select as all 10 do
+        # checkpoint differences correlate at 0.98-0.99) and any 4-40 of them selected the same checkpoint,
+        # so two per 8 s recording, spread over it, select as all would
         val_step=9,
-        val_samples=16,
-        threads=2,
-        notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders with 64x128 crops, "
-              "batch 2, lr 1e-3 for the short schedule, halved after 150 of 300 iterations, one seed (two after the re-size), overlapping training "
-              "samples (step 1 package), validation samples every 9 packages, "
-              "SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 leaves the absolute scale untrained at this length).",
+        val_samples=10,
+        threads=1,
+        train_workers=2,
+        notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders at 250 Hz with 64x128 crops, "
+              "4 s training clips, 8 s validation and test recordings, batch 2, lr 1e-3 for the short schedule, halved after 150 of "
+              "300 iterations, two seeds, two trainings at once with one thread each, overlapping training samples (step 1 "
+              "package), validation samples every 9 packages, SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 "
+              "leaves the absolute scale untrained at this length).",
     ),
     "smoke": Profile(
         name="smoke",
-        data=DataSpec(train_towns=(1,), train_sequences=1, town5_sequences=2, seconds=1.2, width=64, height=32, workers=2),
+        data=DataSpec(train_towns=(1,), train_sequences=1, town5_sequences=2, seconds=1.2, town5_seconds=1.6, width=64, height=32,
+                      workers=2),
         base_channels=4,
         crop=(32, 48),
         batch_size=2,

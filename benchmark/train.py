@@ -71,8 +71,9 @@ LAST_NAME, BEST_NAME, FINAL_NAME, DONE_NAME, HISTORY_NAME = "last.pt", "best.pt"
 MODEL_FILES = (LAST_NAME, BEST_NAME, FINAL_NAME, DONE_NAME, HISTORY_NAME)
 #: Profile fields a run may change and still continue another's files: the count (raising it continues
 #: a finished run), the notes, which seeds are trained (each has its own folder), the batch builders
-#: (the batches are the same whoever builds them)
-_NOT_FINGERPRINTED = ("iterations", "notes", "seeds", "loader_workers")
+#: (the batches are the same whoever builds them), how many models train at once (each alone in its
+#: process with ``threads`` threads). The thread count is fingerprinted: it changes the weights' last bits.
+_NOT_FINGERPRINTED = ("iterations", "notes", "seeds", "loader_workers", "train_workers")
 
 
 def model_dir(run_dir: Path, name: str, seed: int) -> Path:
@@ -457,7 +458,8 @@ def _validate(job: _Job, standing: _Standing) -> float:
     return val
 
 
-def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional[int], show: bool) -> bool:
+def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional[int], show: bool,
+             report: Callable[[int], None]) -> bool:
     """Train from ``standing.iteration`` to the profile's count; False if stopped by ``stop_after`` first.
 
     Per iteration: one :func:`train_step` on :func:`training_batch`'s batch (built ahead by the
@@ -496,6 +498,7 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
                 history.flush()
             bar.set_postfix(loss=f"{loss_value:.4f}", best_val=f"{standing.best_val:.4f}")
             bar.update(1)
+            report(1)
             if step % profile.checkpoint_every == 0 or step == profile.iterations:
                 _save_last(job, standing)
     finally:
@@ -541,12 +544,16 @@ def train_model(
     device: str = "auto",
     stop_after: Optional[int] = None,
     progress: bool = True,
+    report: Callable[[int], None] = lambda n: None,
 ) -> dict[str, Any]:
     """Train model ``name`` with ``seed`` under ``profile`` in :func:`model_dir`; resume from its ``last.pt`` if there is one.
 
     Args:
         device: a torch device, or "auto": CUDA where torch sees a GPU, else the CPU.
         stop_after: stop (as if interrupted) once this many iterations in total are done; for tests.
+        progress: show this model's own progress bar (with its loss).
+        report: called with the number of iterations as they are done (those done before, at once),
+            for a progress bar over many models.
 
     Returns:
         the ``done.json`` summary (iterations, best iteration and validation loss, seconds per
@@ -558,10 +565,12 @@ def train_model(
     summary = _finished(out, profile, seed)
     if summary is not None:
         log.info("%s seed %d: already trained (%s), skipped", name, seed, out / DONE_NAME)
+        report(profile.iterations)
         return summary
     job = _prepare(name, profile, data_root, out, seed, resolve_device(device))
     standing = _resume(job, Path(run_dir))
-    if not _iterate(job, standing, run_dir, stop_after, show=progress):
+    report(standing.iteration)
+    if not _iterate(job, standing, run_dir, stop_after, show=progress, report=report):
         return {"interrupted": True, "iteration": standing.iteration}
     _save_ramnet(job.model, out / FINAL_NAME, {"iteration": profile.iterations, "seed": seed})
     summary = _summary(job, standing)
@@ -569,9 +578,15 @@ def train_model(
     return summary
 
 
-def train_task(name: str, profile: Union[Profile, str], data_root: str, run_dir: str, seed: int, threads: int) -> dict[str, Any]:
-    """One model's training with one seed as a self-contained task (a Ray task with one GPU, or a local
-    call); ``profile``: a Profile (with the run's overrides) or a profile's name."""
+def train_task(name: str, profile: Union[Profile, str], data_root: str, run_dir: str, seed: int, threads: int,
+               device: str = "auto", progress: Optional[Callable[[int], None]] = None) -> dict[str, Any]:
+    """One model's training with one seed as a self-contained task: in a worker process of
+    :func:`eventsim.parallel.run_tasks` (``progress`` its bar), a Ray task with one GPU, or a local call.
+
+    ``profile``: a Profile (with the run's overrides) or a profile's name. ``threads``: torch's
+    intra-op threads for this task, set here because a worker process starts with torch's default.
+    """
     torch.set_num_threads(threads)
     profile = get_profile(profile) if isinstance(profile, str) else profile
-    return train_model(name, profile, Path(data_root), Path(run_dir), seed=seed, device="auto", progress=False)
+    return train_model(name, profile, Path(data_root), Path(run_dir), seed=seed, device=device, progress=False,
+                       report=progress or (lambda n: None))

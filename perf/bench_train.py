@@ -8,9 +8,14 @@ generated dataset, by default the quick profile's::
     .venv/bin/python perf/bench_train.py --data benchmark-data/quick             # threads 1 and 2, every model
     .venv/bin/python perf/bench_train.py --data DATA --models e --threads 2 --iterations 10 --json out.json
     .venv/bin/python perf/bench_train.py --profile paper --data DATA --device cuda --precision bf16 --channels-last
+    .venv/bin/python perf/bench_train.py --data DATA --threads 1 --side-by-side 2 --competitor   # a busy machine
 
 Each thread count runs in a fresh process (torch fixes its thread pool on first use). The first
 iteration is untimed (allocator and kernel warm-up); the median of the others is reported.
+``--side-by-side N`` runs N such processes at once (as ``benchmark run --train-workers N`` trains), and
+reports each one's seconds per iteration and their sum as work per second (``it/s``).
+``--competitor`` keeps one CPU-bound process (``while True: pass``, in its own session, so in its own
+scheduling group as a user's other program is) running at normal priority throughout.
 """
 
 import argparse
@@ -64,6 +69,8 @@ def main() -> None:
     parser.add_argument("--precision", choices=PRECISIONS, default=None, help="default: the profile's")
     parser.add_argument("--channels-last", action="store_true", help="NHWC weights and activations")
     parser.add_argument("--loader-workers", type=int, default=None, help="batch-building processes (default: the profile's)")
+    parser.add_argument("--side-by-side", type=int, default=1, help="processes timed at once, each with --threads threads")
+    parser.add_argument("--competitor", action="store_true", help="one CPU-bound process runs beside the timed ones")
     parser.add_argument("--json", default=None, help="also write the results to this file")
     parser.add_argument("--child", nargs=2, metavar=("MODEL", "THREADS"), help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -77,17 +84,28 @@ def main() -> None:
         return
     if not (args.data / MANIFEST_NAME).exists():
         sys.exit(f"{args.data}: no {MANIFEST_NAME}; generate one first (benchmark run --profile {args.profile}, or eventsim render + convert)")
+    competitor = subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) if args.competitor else None
     rows = []
-    for threads in args.threads:
-        for name in args.models:
-            cmd = [sys.executable, __file__, "--data", str(args.data), "--profile", args.profile, "--iterations", str(args.iterations),
-                   "--device", args.device, "--precision", profile.precision, "--loader-workers", str(profile.loader_workers),
-                   *(["--channels-last"] if profile.channels_last else []), "--child", name, str(threads)]
-            row = {"model": name, "threads": threads, "device": args.device, "precision": profile.precision,
-                   "channels_last": profile.channels_last, "loader_workers": profile.loader_workers,
-                   **json.loads(subprocess.check_output(cmd).decode().splitlines()[-1])}
-            rows.append(row)
-            print(f"threads={threads} {name:7s} load {row['load_s']:.3f} s  compute {row['compute_s']:.3f} s  total {row['total_s']:.3f} s/it", flush=True)
+    try:
+        for threads in args.threads:
+            for name in args.models:
+                cmd = [sys.executable, __file__, "--data", str(args.data), "--profile", args.profile, "--iterations", str(args.iterations),
+                       "--device", args.device, "--precision", profile.precision, "--loader-workers", str(profile.loader_workers),
+                       *(["--channels-last"] if profile.channels_last else []), "--child", name, str(threads)]
+                children = [subprocess.Popen(cmd, stdout=subprocess.PIPE) for _ in range(args.side_by_side)]
+                timed = [json.loads(child.communicate()[0].decode().splitlines()[-1]) for child in children]
+                row = {"model": name, "threads": threads, "device": args.device, "precision": profile.precision,
+                       "channels_last": profile.channels_last, "loader_workers": profile.loader_workers,
+                       "side_by_side": args.side_by_side, "competitor": args.competitor,
+                       **{k: statistics.mean(t[k] for t in timed) for k in timed[0]},
+                       "per_process_total_s": [t["total_s"] for t in timed],
+                       "iterations_per_s": sum(1 / t["total_s"] for t in timed)}
+                rows.append(row)
+                print(f"threads={threads} x{args.side_by_side}{' +competitor' if args.competitor else ''} {name:7s} load {row['load_s']:.3f} s  "
+                      f"compute {row['compute_s']:.3f} s  total {row['total_s']:.3f} s/it  ({row['iterations_per_s']:.3f} it/s)", flush=True)
+    finally:
+        if competitor is not None:
+            competitor.kill()
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1) + "\n")
 

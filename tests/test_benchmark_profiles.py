@@ -17,8 +17,25 @@ def test_paper_profile_is_the_papers():
 def test_quick_keeps_the_protocol():
     q = get_profile("quick")
     assert q.sequence_length == 10 and q.num_encoders == 3 and q.eval_frame_rates_hz == (5.0, 1.0)
-    assert q.threads == 2  # docs/PERFORMANCE.md: two threads train 1.3-1.6x faster on the idle 2-core VM
+    # docs/PERFORMANCE.md, "Thread settings": two one-thread trainings at once beat one two-thread training
+    # idle and lose 1.5-2x (not 35x) to a competing process
+    assert (q.threads, q.train_workers) == (1, 2)
     assert get_profile("paper").si_lambda == 1.0 and q.si_lambda == 0.5  # the quick profile's one loss deviation
+
+
+def test_town5_recordings_may_be_longer_than_the_training_clips():
+    from benchmark.data import _rendered_for, expected_render_config
+
+    spec = DataSpec(seconds=4.0, town5_seconds=8.0)
+    assert [spec.render_config(t).seconds for t in (1, 2, 3, 5)] == [4.0, 4.0, 4.0, 8.0]
+    assert DataSpec(seconds=4.0).render_config(5).seconds == 4.0
+    for town in (1, 5):  # dataset.json's configs.render is the town rendered last
+        assert _rendered_for(expected_render_config(spec, town), spec)
+    assert not _rendered_for({**expected_render_config(spec, 5), "seconds": 6.0}, spec)
+    q = get_profile("quick")
+    assert q.data.seconds_of(5) >= 8.0  # issue 15: 1 Hz blocks not confounded with the position in a recording
+    with pytest.raises(ValueError, match="town5_seconds"):
+        DataSpec(town5_seconds=0.0)
 
 
 def test_town5_split_follows_the_index():
@@ -51,8 +68,7 @@ def test_folder_without_manifest_is_rejected(tmp_path):
 
 def test_seeds_schedule_and_selection_settings():
     paper, quick, smoke = (get_profile(n) for n in ("paper", "quick", "smoke"))
-    # quick keeps one seed until its re-size (issue 15): a second doubles its ~35 min of training
-    assert (paper.seeds, quick.seeds, smoke.seeds) == ((0,), (0,), (0,))
+    assert (paper.seeds, quick.seeds, smoke.seeds) == ((0,), (0, 1), (0,))
     # the released config: LR x 0.5 after 100 of 201 epochs; the quick profile half-way as well
     assert paper.lr_halve_every == round(paper.iterations * 100 / 201) and quick.lr_halve_every == quick.iterations // 2
     assert paper.loader_workers == 4 and quick.loader_workers == smoke.loader_workers == 0

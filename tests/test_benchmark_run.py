@@ -127,6 +127,27 @@ def test_every_model_is_trained_and_evaluated_for_every_seed(smoke_run, tmp_path
     assert {r["seed"] for r in csv.DictReader(open(out / "per_frame.csv"))} == {"mean", "0", "1"}
 
 
+def test_trainings_side_by_side_give_the_weights_and_scores_of_one_at_a_time(smoke_run, tmp_path, monkeypatch):
+    data, _ = smoke_run
+    monkeypatch.setitem(PROFILES, "smoke", dataclasses.replace(SMOKE, seeds=(0, 1)))
+    for workers in ("1", "2"):
+        result = CliRunner().invoke(main, ["run", "--profile", "smoke", "--data", str(data), "--out", str(tmp_path / workers),
+                                           "--models", "i,ei-ff", "--train-workers", workers, "--device", "cpu"], catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+    for name in ("i", "ei-ff"):
+        for seed in (0, 1):
+            a, b = (torch.load(model_dir(tmp_path / w, name, seed) / "last.pt", weights_only=True)["model"] for w in ("1", "2"))
+            assert all(torch.equal(a[k], b[k]) for k in a), (name, seed)
+    one, two = (json.loads((tmp_path / w / "results.json").read_text()) for w in ("1", "2"))
+    assert two["config"]["profile"]["train_workers"] == 2 and one["config"]["profile"]["train_workers"] == 1
+    assert _without_timing(two) == _without_timing(one)  # scored in two processes, or one after the other here
+    assert two["training"]["i"]["1"]["threads"] == SMOKE.threads
+
+
+def _without_timing(results):
+    return {s: {k: v for k, v in e.items() if k != "timing_ms"} for s, e in results["evaluation"]["per_seed"].items()}
+
+
 def test_overrides_reach_training_and_the_record(smoke_run, tmp_path):
     data, _ = smoke_run
     out = tmp_path / "r"
