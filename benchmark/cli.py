@@ -230,12 +230,12 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
     tasks = [{"run_dir": str(run_dir), "models": models, "seed": s, "data": str(data), "test_keys": test_keys, "profile": profile,
               "constant_m": constant_m, "max_depth_m": max_depth_m, "device": device,
               "picks": tuple(picks) if s == profile.seeds[0] else ()} for s in profile.seeds]
-    evaluations, encodings = {}, {}
-    for task, (one_seed, encoding) in run_tasks(_evaluate_seed, tasks, workers=profile.train_workers if device == "cpu" else 1,
-                                                total_units=len(tasks), desc="evaluate", unit="seed"):
-        evaluations[task["seed"]], encodings[task["seed"]] = one_seed, encoding
-    encoding = encodings[profile.seeds[0]]  # the data's: the same for every seed
-    evaluation = merge_seeds(evaluations)
+    scored = {task["seed"]: outcome for task, outcome in run_tasks(
+        _evaluate_seed, tasks, workers=profile.train_workers if device == "cpu" else 1, total_units=len(tasks), desc="evaluate",
+        unit="seed")}
+    # in the profile's order, not the order they finished in: the report and its bootstrap go by it
+    evaluation = merge_seeds({s: scored[s][0] for s in profile.seeds})
+    encoding = scored[profile.seeds[0]][1]  # the data's: the same for every seed
     eval_s = time.perf_counter() - t0
 
     machine["load_end"] = [round(x, 2) for x in os.getloadavg()]

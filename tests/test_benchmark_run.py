@@ -141,6 +141,10 @@ def test_trainings_side_by_side_give_the_weights_and_scores_of_one_at_a_time(smo
     one, two = (json.loads((tmp_path / w / "results.json").read_text()) for w in ("1", "2"))
     assert two["config"]["profile"]["train_workers"] == 2 and one["config"]["profile"]["train_workers"] == 1
     assert _without_timing(two) == _without_timing(one)  # scored in two processes, or one after the other here
+    # listed in the profile's order whichever finished first (the bootstrap goes by the order)
+    assert list(two["evaluation"]["per_seed"]) == ["0", "1"] and two["intervals"]["seeds"] == [0, 1]
+    # the qualitative picks are the first seed's: drawn, not an empty grid, whichever seed finished first
+    assert (tmp_path / "2" / "qualitative.png").read_bytes() == (tmp_path / "1" / "qualitative.png").read_bytes()
     assert two["training"]["i"]["1"]["threads"] == SMOKE.threads
 
 

@@ -28,9 +28,6 @@ _OPTIONS = (
     click.option("--hot-pixel-fraction", type=float, default=0.0, show_default=True, help="Fraction of hot pixels, 0 to 1."),
     click.option("--hot-pixel-hz", "hot_pixel_rate_hz", type=float, default=0.0, show_default=True, help="Event rate of each hot pixel, Hz, up to 1000."),
 )
-#: the parameter names of the event-model options, each a field of ConvertConfig
-CONVERT_OPTIONS = ("threshold_range", "separate_polarities", "refractory_us", "log_eps", "intensity_encoding", "threshold_sigma",
-                   "shot_noise_rate_hz", "leak_rate_hz", "hot_pixel_fraction", "hot_pixel_rate_hz")
 
 
 def convert_options(command: Callable[..., Any]) -> Callable[..., Any]:
@@ -38,6 +35,11 @@ def convert_options(command: Callable[..., Any]) -> Callable[..., Any]:
     for option in reversed(_OPTIONS):  # click lists options in decoration order, innermost last
         command = option(command)
     return command
+
+
+#: the parameter names of those options as the command receives them, each a field of ConvertConfig (read
+#: off the options themselves: click's decorators collect them in ``__click_params__`` until the command is made)
+CONVERT_OPTIONS: tuple[str, ...] = tuple(p.name for p in reversed(convert_options(lambda: None).__click_params__))
 
 
 def pop_convert_config(values: dict[str, Any]) -> ConvertConfig:
