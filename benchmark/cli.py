@@ -106,6 +106,12 @@ def training_seeds(profile, seed: int) -> tuple[int, ...]:
     return tuple(seed + s for s in profile.seeds)
 
 
+def _local_workers(profile, device: str) -> int:
+    """Processes that train (or evaluate) at once on this machine: ``profile.train_workers`` on a CPU,
+    one on a GPU (one model at a time on it)."""
+    return profile.train_workers if device == "cpu" else 1
+
+
 def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, device: str,
                ray_address: Optional[str]) -> dict[str, dict[int, Any]]:
     """Train every model for every seed of ``profile``; their ``done.json`` summaries, {model: {seed: summary}}.
@@ -121,7 +127,7 @@ def _train_all(models: list[str], profile, data_root: Path, run_dir: Path, devic
     if ray_address is None:
         tasks = [{"name": name, "profile": profile, "data_root": str(data_root), "run_dir": str(run_dir), "seed": seed,
                   "threads": profile.threads, "device": device} for name, seed in jobs]
-        workers = profile.train_workers if device == "cpu" else 1
+        workers = _local_workers(profile, device)
         log.info("training %d models (%d seed(s) each): %d at once, %d torch thread(s) each", len(models), len(profile.seeds),
                  min(workers, len(tasks)), profile.threads)
         done = {(task["name"], task["seed"]): summary
@@ -231,8 +237,7 @@ def run_benchmark(*, profile_name: str, data: Optional[Path], run_dir: Path, mod
               "constant_m": constant_m, "max_depth_m": max_depth_m, "device": device,
               "picks": tuple(picks) if s == profile.seeds[0] else ()} for s in profile.seeds]
     scored = {task["seed"]: outcome for task, outcome in run_tasks(
-        _evaluate_seed, tasks, workers=profile.train_workers if device == "cpu" else 1, total_units=len(tasks), desc="evaluate",
-        unit="seed")}
+        _evaluate_seed, tasks, workers=_local_workers(profile, device), total_units=len(tasks), desc="evaluate", unit="seed")}
     # in the profile's order, not the order they finished in: the report and its bootstrap go by it
     evaluation = merge_seeds({s: scored[s][0] for s in profile.seeds})
     encoding = scored[profile.seeds[0]][1]  # the data's: the same for every seed

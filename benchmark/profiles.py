@@ -143,7 +143,8 @@ class Profile:
     # ``threads`` torch threads, so the weights do not depend on how many train beside it. One thread
     # per process: with two or more, a training iteration waits at every operation for the slowest
     # thread, and on a 2-core machine running anything else that is up to 35x slower (docs/PERFORMANCE.md,
-    # "Thread settings"); one thread per core gives the same work per second on an idle machine.
+    # "Thread settings"); one thread per process, a process per core, does 1.28x the work per second of
+    # one two-thread training on an idle 2-core VM ("Two trainings at once").
     threads: int = 1  # torch intra-op threads per training process, and of the evaluation
     train_workers: int = 1  # training processes at once on a CPU (a GPU trains one model at a time)
     notes: str = ""

@@ -140,16 +140,12 @@ def test_trainings_side_by_side_give_the_weights_and_scores_of_one_at_a_time(smo
             assert all(torch.equal(a[k], b[k]) for k in a), (name, seed)
     one, two = (json.loads((tmp_path / w / "results.json").read_text()) for w in ("1", "2"))
     assert two["config"]["profile"]["train_workers"] == 2 and one["config"]["profile"]["train_workers"] == 1
-    assert _without_timing(two) == _without_timing(one)  # scored in two processes, or one after the other here
+    assert two["evaluation"]["per_seed"] == one["evaluation"]["per_seed"]  # scored in two processes, or one after the other here
     # listed in the profile's order whichever finished first (the bootstrap goes by the order)
     assert list(two["evaluation"]["per_seed"]) == ["0", "1"] and two["intervals"]["seeds"] == [0, 1]
     # the qualitative picks are the first seed's: drawn, not an empty grid, whichever seed finished first
     assert (tmp_path / "2" / "qualitative.png").read_bytes() == (tmp_path / "1" / "qualitative.png").read_bytes()
     assert two["training"]["i"]["1"]["threads"] == SMOKE.threads
-
-
-def _without_timing(results):
-    return {s: {k: v for k, v in e.items() if k != "timing_ms"} for s, e in results["evaluation"]["per_seed"].items()}
 
 
 def test_overrides_reach_training_and_the_record(smoke_run, tmp_path):
