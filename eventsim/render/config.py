@@ -142,7 +142,8 @@ class RenderConfig:
     def lead_in_steps(self, seed: int) -> int:
         """Physics steps sequence ``seed`` drives before its first vehicle state: ``lead_in_s`` plus a uniform draw
         in [0, ``lead_in_spread_s``] from an independent Generator on (seed, LEAD_IN_STREAM)."""
-        spread_s = np.random.default_rng([int(seed), LEAD_IN_STREAM]).uniform(0.0, self.lead_in_spread_s)
+        # abs: -0.0 passes the >= 0 check but numpy refuses it as the high end; every other value is unchanged
+        spread_s = np.random.default_rng([int(seed), LEAD_IN_STREAM]).uniform(0.0, abs(self.lead_in_spread_s))
         return int(round((self.lead_in_s + spread_s) * self.physics_rate_hz))
 
     @property
