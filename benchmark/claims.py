@@ -4,7 +4,8 @@ Every claim is one number computed from the per-index means of the evaluation (:
 a relative difference of two models' errors, the smallest of several such differences, or a relative
 trend over frame indices. Its *region* is the set of values that agree with the paper (``(0, inf)``
 for "lower error", ``(-0.05, 0.05)`` for "flat"). The same number is computed on every bootstrap
-replicate (:mod:`benchmark.intervals`) and the verdict comes from the interval:
+replicate (:mod:`benchmark.intervals`: recordings or their units drawn within their weather preset,
+units also within moving or stopped, and training seeds) and the verdict comes from the interval:
 
 * **supported**: the interval lies inside the region; **contradicted**: wholly outside it (for a
   direction: the opposite direction); **inconclusive**: it straddles the region's edge, or the run
@@ -229,7 +230,8 @@ def _check(claim: Claim, table: UnitTable, d: Design, k: dict[float, int]) -> di
 
 
 def check_claims(evaluation: dict[str, Any]) -> tuple[list[dict[str, Any]], Resampling]:
-    """Every claim of :data:`CLAIMS` on an evaluation of :func:`benchmark.evaluate.merge_seeds`.
+    """Every claim of :data:`CLAIMS` on an evaluation of :func:`benchmark.evaluate.merge_seeds`, its
+    intervals stratified by the test recordings' weather presets (``presets``) and the units' motion.
 
     Returns:
         one dict per claim (id, section, claim, paper, paper_effect, effect_definition, region,
@@ -238,7 +240,7 @@ def check_claims(evaluation: dict[str, Any]) -> tuple[list[dict[str, Any]], Resa
     """
     seeds = list(evaluation["per_seed"])
     units = [tuple(u) for u in evaluation["units"]]
-    d = design(units, seeds, evaluation["block_s"])
+    d = design(units, seeds, evaluation["block_s"], strata=[evaluation["presets"][u[0]] for u in units])
     per_unit = {s: evaluation["per_seed"][s]["per_unit"] for s in seeds}
     table = UnitTable(per_unit, evaluation["constant_per_unit"], d)
     k = {float(rate): int(v) for rate, v in evaluation["grids_per_frame"].items()}

@@ -28,11 +28,19 @@ every grid once a frame has arrived.
 
 Metrics (:mod:`benchmark.metrics`) compare the prediction with the label at the grid's time, in
 metres, as grand means per (rate, model, index) and, for the intervals of :mod:`benchmark.intervals`,
-per *unit* (:data:`UNIT_METRICS`): unit (key, b) holds the predictions of recording ``key`` counted
-from frames at times in (b, b + 1] x ``block_s`` seconds (2 s: 10 frames at 5 Hz, 2 at 1 Hz; the
-same stretch of driving at both rates, so a claim across rates is paired too).
-:func:`merge_seeds` joins the evaluations of the training seeds. Timing: ms per voxel-grid update and
-per image update, each including the decode after it, measured in this loop (batch 1, full frame).
+per *unit* (:data:`UNIT_METRICS`): unit (key, b, motion) holds the predictions of recording ``key``
+counted from frames at times in (b, b + 1] x ``block_s`` seconds (2 s: 10 frames at 5 Hz, 2 at 1 Hz;
+the same stretch of driving at both rates, so a claim across rates is paired too) whose label finds
+the ego car ``"moving"`` or ``"stopped"`` (:data:`MOTIONS`; a block where the car stops is two units).
+
+**Conditions** of a scored frame: the weather preset of its recording (the render's
+``weather.name``) and its motion: stopped when the ego car's speed at the time of the label it is
+compared with is below :data:`scenes.config.STOPPED_M_S` either way (:func:`label_stopped`). The means at
+index 0 (and the constant's) per preset and per motion (``conditions``) are pooled over the units
+of each, so they add up to the grand means; one foggy recording where the car waits shows there
+instead of only moving the means. :func:`merge_seeds` joins the evaluations of the training seeds.
+Timing: ms per voxel-grid update and per image update, each including the decode after it,
+measured in this loop (batch 1, full frame).
 """
 
 import logging
@@ -47,6 +55,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
+from eventsim.errors import FormatError
 from eventsim.formats.render_zarr import RENDER_NAME, open_render
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
 from ramnet.datasets import StreamDataset, check_depth
@@ -54,11 +63,13 @@ from ramnet.execution import autocast, place_model
 from ramnet.ramnet import RAMNet, RAMNetState
 from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
+from scenes.config import stopped
 
 from benchmark.metrics import MetricAccumulator, frame_metrics, valid_mask
 from benchmark.profiles import TRAIN_FRAME_RATE_HZ  # E+I no recurrency always sees one grid of the last 200 ms
 
-__all__ = ["evaluate", "merge_seeds", "scored", "unit_block", "mean_log_depth", "qualitative_picks", "BLOCK_S", "UNIT_METRICS"]
+__all__ = ["evaluate", "merge_seeds", "scored", "unit_block", "label_stopped", "recording_conditions", "mean_log_depth",
+           "qualitative_picks", "BLOCK_S", "UNIT_METRICS", "MOTIONS"]
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +77,8 @@ log = logging.getLogger(__name__)
 BLOCK_S = 2.0
 #: the metrics recorded per unit: those the claims are read from (:data:`benchmark.claims.CLAIM_METRICS`).
 UNIT_METRICS = ("abs_rel", "si_log", "abs_rel_med")
+#: a unit's motion, by ``stopped`` (False, True): the ego car at or above / below STOPPED_M_S.
+MOTIONS = ("moving", "stopped")
 
 
 def scored(j: int, index: int, k: int, warmup_grids: int) -> bool:
@@ -78,6 +91,37 @@ def unit_block(frame_grid: int, k: int, frame_rate_hz: float, block_s: float) ->
     """The block b of the frame at grid ``frame_grid`` (a multiple of k): its time lies in (b, b + 1] x block_s s."""
     per_block = max(int(round(block_s * frame_rate_hz)), 1)
     return (frame_grid // k - 1) // per_block
+
+
+def label_stopped(label_t_us: np.ndarray, vehicle_t_us: np.ndarray, speed_m_s: np.ndarray, path: Path) -> np.ndarray:
+    """Per label, whether the ego car is stopped (:func:`scenes.config.stopped`) at the label's time.
+
+    Raises:
+        FormatError: a label time is not one of the vehicle times (``path`` names the render).
+    """
+    rows = np.searchsorted(vehicle_t_us, label_t_us)
+    found = rows < len(vehicle_t_us)
+    found[found] = vehicle_t_us[rows[found]] == label_t_us[found]
+    if not found.all():
+        n = int(np.argmin(found))
+        raise FormatError(f"{path}: label {n} (t = {int(label_t_us[n])} us) has no vehicle state at its time (docs/FORMAT.md); "
+                          "render it again with `eventsim render`")
+    return stopped(np.asarray(speed_m_s)[rows])
+
+
+def recording_conditions(path: Path) -> tuple[str, np.ndarray]:
+    """The weather preset of the render at ``path`` and, per label, whether the ego car is stopped (:func:`label_stopped`).
+
+    Raises:
+        FormatError: the render names no weather preset, or a label has no vehicle state.
+    """
+    group = open_render(path)
+    preset = (group.attrs.get("weather") or {}).get("name")
+    if not preset:
+        raise FormatError(f"{path}: no weather preset (attribute weather.name, docs/FORMAT.md); render it again with `eventsim render`")
+    stopped = label_stopped(np.asarray(group["label_t_us"][:], np.int64), np.asarray(group["vehicle/t_us"][:], np.int64),
+                            group["vehicle/speed"][:], path)
+    return str(preset), stopped
 
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
@@ -215,19 +259,37 @@ class _Runner:
         return out
 
 
-def _add(acc: MetricAccumulator, unit_acc: MetricAccumulator, group: tuple, unit: tuple[str, int], metrics: dict[str, float]) -> None:
+def _add(acc: MetricAccumulator, unit_acc: MetricAccumulator, group: tuple, unit: tuple[str, int, str], metrics: dict[str, float]) -> None:
     """One scored frame: under ``group`` ((rate, model, index), or (rate,) for the constant), and under its unit."""
     acc.add(group, metrics)
     unit_acc.add((*group, unit), metrics)
 
 
-def _unit_table(acc: MetricAccumulator, key: tuple, units: list[tuple[str, int]]) -> dict[str, list]:
+def _unit_table(acc: MetricAccumulator, key: tuple, units: list[tuple[str, int, str]]) -> dict[str, list]:
     """Per unit of ``units``: the frame count and the means of :data:`UNIT_METRICS` (None without a frame)."""
     present = set(acc.keys())
     rows = [acc.mean((*key, u)) if (*key, u) in present else {} for u in units]
     out: dict[str, list] = {"frames": [int(r.get("frames", 0)) for r in rows]}
     for name in UNIT_METRICS:
         out[name] = [r.get(name) for r in rows]
+    return out
+
+
+def _condition_means(acc: MetricAccumulator, key: tuple, units: list[tuple[str, int, str]],
+                     presets: dict[str, str]) -> dict[str, dict[str, dict[str, float]]]:
+    """{"weather": {preset: means}, "motion": {motion: means}} of ``key``'s frames, pooled over the units of
+    each condition (only those with a frame); each with ``frames_stopped``, how many of its frames are stopped."""
+    present = set(acc.keys())
+    held = [u for u in units if (*key, u) in present]
+    condition_of = {"weather": lambda u: presets[u[0]], "motion": lambda u: u[2]}
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for kind, of in condition_of.items():
+        out[kind] = {}
+        for condition in sorted({of(u) for u in held}):
+            members = [u for u in held if of(u) == condition]
+            means = acc.pooled((*key, u) for u in members)
+            means["frames_stopped"] = acc.pooled((*key, u) for u in members if u[2] == MOTIONS[1])["frames"]
+            out[kind][condition] = means
     return out
 
 
@@ -256,11 +318,16 @@ def evaluate(
 
     Returns:
         ``per_index`` {rate: {model: {index: means}}} (means from :meth:`MetricAccumulator.mean`, incl.
-        frame counts), ``constant`` {rate: means}; per unit (module docstring): ``units`` [(key, block)],
-        ``block_s``, ``per_unit`` {rate: {model: {index: {"frames": [...], metric: [...]}}}} and
-        ``constant_per_unit`` {rate: {...}}; ``grids_per_frame`` {rate: K}; ``timing_ms`` {model:
-        {"voxel"/"image": median ms}} and ``qualitative``: for each pick (at the first rate) the event
-        image, frame, ground truth (m) and every model's index-0 prediction (m).
+        frame counts), ``constant`` {rate: means}; per unit (module docstring): ``units`` [(key, block,
+        motion)], ``block_s``, ``per_unit`` {rate: {model: {index: {"frames": [...], metric: [...]}}}} and
+        ``constant_per_unit`` {rate: {...}}; per condition at index 0: ``conditions`` {rate: {model:
+        {"weather": {preset: means}, "motion": {motion: means}}}} and ``constant_conditions`` {rate:
+        {...}} (means with ``frames_stopped``), ``presets`` {key: preset}; ``grids_per_frame`` {rate: K};
+        ``timing_ms`` {model: {"voxel"/"image": median ms}} and ``qualitative``: for each pick (at the
+        first rate) the event image, frame, ground truth (m) and every model's index-0 prediction (m).
+
+    Raises:
+        FormatError: a test render names no weather preset, or a label has no vehicle state (:func:`recording_conditions`).
     """
     dev = torch.device(device)
     runners = [_Runner(name, place_model(m, dev, channels_last=channels_last).eval()) for name, m in models.items()]
@@ -269,6 +336,7 @@ def evaluate(
     qualitative: dict[tuple[str, int], dict[str, Any]] = {p: {"key": p[0], "grid": p[1], "predictions": {}} for p in picks}
     grids_per_frame: dict[float, int] = {}
     n_grids = {key: len(StreamDataset(root, key)) for key in test_keys}
+    recordings = {key: recording_conditions(Path(root) / key / RENDER_NAME) for key in test_keys}  # (preset, stopped per label)
     with tqdm(total=sum(n_grids.values()) * len(frame_rates_hz), desc="evaluate", unit="grid", dynamic_ncols=True,
               disable=not progress) as bar:  # closed on an error too, so its message starts a line
         for r_i, rate in enumerate(frame_rates_hz):
@@ -277,7 +345,9 @@ def evaluate(
                 k = grids_per_frame.setdefault(rate, ds.k)
                 label_t_us = ds.sequence.label_t_us
                 window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
-                unit = lambda frame_grid: (key, unit_block(frame_grid, k, rate, block_s))  # noqa: E731
+                stopped = recordings[key][1]
+                # the block of the frame a prediction counts from, the motion at the label it is compared with (grid j's)
+                unit = lambda frame_grid, j: (key, unit_block(frame_grid, k, rate, block_s), MOTIONS[int(stopped[j])])  # noqa: E731
                 for runner in runners:
                     runner.reset()
                 for i in range(len(ds)):
@@ -301,16 +371,17 @@ def evaluate(
                             if not scored(j, index, k, warmup_grids):
                                 continue
                             pred_m = depth_encoding.decode(pred[0, 0].float().cpu()).numpy()
-                            _add(acc, unit_acc, (rate, runner.name, index), unit(j - index), frame_metrics(pred_m, gt_m, max_depth_m))
+                            _add(acc, unit_acc, (rate, runner.name, index), unit(j - index, j), frame_metrics(pred_m, gt_m, max_depth_m))
                             if pick is not None and index == 0:
                                 pick["predictions"][runner.name] = pred_m
                     if frame_seen:  # the constant, on the grids any model may be scored on
-                        _add(acc, unit_acc, (rate,), unit(j - j % k), frame_metrics(np.full_like(gt_m, constant_depth_m), gt_m, max_depth_m))
+                        constant = np.full_like(gt_m, constant_depth_m)
+                        _add(acc, unit_acc, (rate,), unit(j - j % k, j), frame_metrics(constant, gt_m, max_depth_m))
                     if pick is not None:
                         pick.update(events=item["events"].sum(0).numpy(), image=item["image"][0].numpy(), depth_m=gt_m)
                     bar.update(1)
     return {
-        **_tables(acc, unit_acc, models, frame_rates_hz),
+        **_tables(acc, unit_acc, models, frame_rates_hz, {key: preset for key, (preset, _) in recordings.items()}),
         "block_s": block_s,
         "grids_per_frame": grids_per_frame,
         "timing_ms": {r.name: {what: float(np.median(ts[2:] if len(ts) > 4 else ts) * 1e3) for what, ts in r.times.items()}
@@ -320,9 +391,9 @@ def evaluate(
 
 
 def _tables(acc: MetricAccumulator, unit_acc: MetricAccumulator, models: dict[str, Any],
-            frame_rates_hz: tuple[float, ...]) -> dict[str, Any]:
-    """The grand means and per-unit tables of :func:`evaluate` from its accumulators, keyed (rate, model,
-    index) for the models and (rate,) for the constant, with the unit appended in ``unit_acc``."""
+            frame_rates_hz: tuple[float, ...], presets: dict[str, str]) -> dict[str, Any]:
+    """The grand means, per-unit and per-condition tables of :func:`evaluate` from its accumulators, keyed
+    (rate, model, index) for the models and (rate,) for the constant, with the unit appended in ``unit_acc``."""
     units = sorted({key[-1] for key in unit_acc.keys()})
     per_index: dict[float, dict[str, dict[int, dict[str, float]]]] = {rate: {} for rate in frame_rates_hz}
     per_unit: dict[float, dict[str, dict[int, dict[str, list]]]] = {rate: {} for rate in frame_rates_hz}
@@ -333,9 +404,13 @@ def _tables(acc: MetricAccumulator, unit_acc: MetricAccumulator, models: dict[st
         per_index[rate] = {n: dict(sorted(per_index[rate][n].items())) for n in models if n in per_index[rate]}
         per_unit[rate] = {n: dict(sorted(per_unit[rate][n].items())) for n in models if n in per_unit[rate]}
     scored_rates = [rate for rate in frame_rates_hz if (rate,) in acc.keys()]
+    conditions = {rate: {n: _condition_means(unit_acc, (rate, n, 0), units, presets) for n, curve in per_index[rate].items() if 0 in curve}
+                  for rate in frame_rates_hz}
     return {"per_index": per_index, "constant": {rate: acc.mean((rate,)) for rate in scored_rates},
             "units": [list(u) for u in units], "per_unit": per_unit,
-            "constant_per_unit": {rate: _unit_table(unit_acc, (rate,), units) for rate in scored_rates}}
+            "constant_per_unit": {rate: _unit_table(unit_acc, (rate,), units) for rate in scored_rates},
+            "presets": presets, "conditions": conditions,
+            "constant_conditions": {rate: _condition_means(unit_acc, (rate,), units, presets) for rate in scored_rates}}
 
 
 def _mean_table(tables: list[dict[int, dict[str, float]]]) -> dict[int, dict[str, float]]:
@@ -352,9 +427,9 @@ def merge_seeds(evaluations: dict[int, dict[str, Any]]) -> dict[str, Any]:
     """The run's evaluation from one :func:`evaluate` per training seed (in training order).
 
     ``per_index`` holds the means over seeds (the tables, figures and CSV), ``per_seed`` {seed:
-    {"per_index", "per_unit"}} each seed's own, the intervals' input; the constant prediction, units,
-    K and qualitative picks are the first seed's (the constant and the test frames do not depend on
-    the seed), timings the median over seeds.
+    {"per_index", "per_unit", "conditions"}} each seed's own, the intervals' and the condition tables'
+    input; the constant prediction, units, presets, K and qualitative picks are the first seed's (the
+    constant and the test frames do not depend on the seed), timings the median over seeds.
 
     Raises:
         ValueError: the seeds were not evaluated on the same units (a bug: same data, same protocol).
@@ -376,6 +451,9 @@ def merge_seeds(evaluations: dict[int, dict[str, Any]]) -> dict[str, Any]:
         "block_s": first["block_s"],
         "units": first["units"],
         "constant_per_unit": first["constant_per_unit"],
-        "per_seed": {s: {"per_index": e["per_index"], "per_unit": e["per_unit"]} for s, e in evaluations.items()},
+        "presets": first["presets"],
+        "constant_conditions": first["constant_conditions"],
+        "per_seed": {s: {"per_index": e["per_index"], "per_unit": e["per_unit"], "conditions": e["conditions"]}
+                     for s, e in evaluations.items()},
         "qualitative": first["qualitative"],
     }

@@ -1,4 +1,4 @@
-"""Paired bootstrap intervals over test recordings (or blocks of them) and training seeds.
+"""Paired bootstrap intervals over test recordings (or blocks of them), within weather presets, and training seeds.
 
 A verdict read off one difference of two grand means is noise when there are four test recordings
 and one training seed (issue 15: retraining with another seed moved the I-vs-RAM Net gap from +87%
@@ -6,12 +6,24 @@ to +31%). So every effect a claim measures is recomputed on resampled data and t
 from the interval it spans (:func:`verdict`).
 
 **What is resampled.** The evaluation records, per training seed, each model's metrics per *unit*:
-a block of a test recording (the predictions counted from frames whose times fall in the same
-``block_s`` seconds, :func:`benchmark.evaluate.evaluate`). With at least :data:`MIN_RECORDINGS` test
-recordings the bootstrap draws whole recordings (the blocks of a recording stay together); with
-fewer it draws blocks, which treats the blocks of one recording as independent and so understates
-the spread between scenes: the report says which. Training seeds, where the run trained more than
-one, are drawn too (a two-level bootstrap: seeds and units, each with replacement).
+the moving or the stopped frames of a block of a test recording (the predictions counted from frames
+whose times fall in the same ``block_s`` seconds, :func:`benchmark.evaluate.evaluate`). With at least
+:data:`MIN_RECORDINGS` test recordings that share their weather preset with another (below), the
+bootstrap draws whole recordings (the units of a recording stay together); with fewer it draws
+units, which treats the blocks of one recording as independent and so understates the spread
+between scenes: the report says which. Training seeds,
+where the run trained more than one, are drawn too (a two-level bootstrap: seeds and units, each
+with replacement).
+
+**Stratified.** The recordings (or units) are drawn with replacement *within* their stratum, each
+stratum keeping its own count in every replicate: a recording's stratum is its weather preset, a
+unit's its preset and whether the car moves. So a replicate holds as many foggy recordings (or
+stopped units) as the test set does: the spread is the one within conditions, not the chance of
+drawing the one foggy recording twice or not at all. A stratum of a single recording (or unit) is
+drawn once in every replicate and adds no spread: the interval understates the spread there, and
+:meth:`Resampling.describe` says how many strata had one; with fewer than :data:`MIN_UNITS` units
+in strata of two or more there is no interval. (Hence the rule above: eight recordings of eight
+presets drawn as recordings would vary in nothing; their units, within preset and motion, do.)
 
 **Paired.** One draw of seeds and units serves every model, frame rate and frame index of a
 replicate, so a difference between two models is taken on the same recordings and seeds.
@@ -25,7 +37,8 @@ seed alone, the rest the bootstrap replicates. NumPy only; seeded, so a run's in
 reproducible.
 """
 
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from typing import Any, Optional
 
@@ -34,9 +47,9 @@ import numpy as np
 __all__ = ["MIN_RECORDINGS", "MIN_UNITS", "REPLICATES", "LEVEL", "BOOTSTRAP_SEED", "Resampling", "Design", "UnitTable",
            "design", "pooled_means", "percentile_interval", "verdict", "VERDICTS"]
 
-#: with fewer test recordings the bootstrap draws blocks of recordings instead of recordings.
+#: with fewer test recordings that share their preset with another, the bootstrap draws blocks of recordings instead.
 MIN_RECORDINGS = 8
-#: with fewer resampling units there is no interval: every verdict is "inconclusive".
+#: with fewer resampling units in strata of two or more there is no interval: every verdict is "inconclusive".
 MIN_UNITS = 5
 REPLICATES = 2000
 LEVEL = 0.95
@@ -50,8 +63,10 @@ class Resampling:
     """How the intervals were drawn, for the report."""
 
     unit: str  # "recording" or "block"
-    units: int  # units drawn from (recordings or blocks)
+    units: int  # units drawn from (recordings, or moving / stopped parts of blocks)
     recordings: int
+    strata: int
+    single_strata: int  # strata of one recording or unit: drawn every time, no spread
     block_s: float
     seeds: tuple[int, ...]
     replicates: int
@@ -59,24 +74,35 @@ class Resampling:
     bootstrap_seed: int
 
     @property
+    def varied(self) -> int:
+        """Units whose draw varies: those in strata of two or more."""
+        return self.units - self.single_strata
+
+    @property
     def enough(self) -> bool:
-        return self.units >= MIN_UNITS
+        return self.varied >= MIN_UNITS
 
     def describe(self) -> str:
-        """One sentence: what was resampled, how often, at what level."""
+        """One sentence: what was resampled, within which strata, how often, at what level."""
         what = (f"the {self.units} test recordings" if self.unit == "recording" else
-                f"the {self.units} blocks of {self.block_s:g} s of {self.recordings} test recording(s) (fewer than "
-                f"{MIN_RECORDINGS} recordings: blocks drawn as if independent, which understates the spread between scenes)")
+                f"the {self.units} moving or stopped parts of blocks of {self.block_s:g} s of {self.recordings} test recording(s) "
+                f"(fewer than {MIN_RECORDINGS} recordings that share their weather preset with another: drawn as if independent, "
+                "which understates the spread between scenes)")
+        by, one = ("weather preset", "recording") if self.unit == "recording" else ("weather preset and moving or stopped", "part")
+        single = (f"{self.single_strata} of them of a single {one}, where the interval understates the spread (that {one} is "
+                  "drawn every time)" if self.single_strata else "none of them of a single " + one)
+        strata = f", each drawn within its stratum ({by}: {self.strata} strata, {single})"
         seeds = f" and the {len(self.seeds)} training seeds ({', '.join(map(str, self.seeds))})" if len(self.seeds) > 1 else \
             f" (one training seed, {self.seeds[0]}: the spread between seeds is not in the intervals)"
         if not self.enough:
-            return (f"none: {self.units} resampling unit(s), fewer than {MIN_UNITS}; every verdict is inconclusive"
-                    f"{seeds}.")
-        return (f"{self.level:.0%} percentile intervals from {self.replicates:,} paired bootstrap resamples of {what}{seeds}; "
-                f"bootstrap seed {self.bootstrap_seed}.")
+            return (f"none: {self.varied} resampling unit(s) in strata of two or more ({self.units} in {self.strata} strata), "
+                    f"fewer than {MIN_UNITS}; every verdict is inconclusive{seeds}.")
+        return (f"{self.level:.0%} percentile intervals from {self.replicates:,} paired bootstrap resamples of {what}{strata}"
+                f"{seeds}; bootstrap seed {self.bootstrap_seed}.")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"unit": self.unit, "units": self.units, "recordings": self.recordings, "block_s": self.block_s,
+        return {"unit": self.unit, "units": self.units, "recordings": self.recordings, "strata": self.strata,
+                "single_strata": self.single_strata, "block_s": self.block_s,
                 "seeds": list(self.seeds), "replicates": self.replicates, "level": self.level,
                 "bootstrap_seed": self.bootstrap_seed, "description": self.describe()}
 
@@ -103,28 +129,59 @@ class Design:
         return slice(1 + (len(self.resampling.seeds) if len(self.resampling.seeds) > 1 else 0), None)
 
 
-def design(units: Sequence[tuple[str, int]], seeds: Sequence[int], block_s: float, *, replicates: int = REPLICATES,
-           level: float = LEVEL, bootstrap_seed: int = BOOTSTRAP_SEED) -> Design:
-    """The resampling weights for ``units`` ((recording key, block) pairs) and training ``seeds``.
+def design(units: Sequence[tuple], seeds: Sequence[int], block_s: float, *, strata: Sequence[Hashable],
+           replicates: int = REPLICATES, level: float = LEVEL, bootstrap_seed: int = BOOTSTRAP_SEED) -> Design:
+    """The resampling weights for ``units`` and training ``seeds``.
 
-    Recordings are drawn whole when there are at least :data:`MIN_RECORDINGS`, else blocks
-    (module docstring); seeds with replacement when there are several.
+    Recordings are drawn whole when at least :data:`MIN_RECORDINGS` of them share their label with
+    another, else units, each within its stratum (module docstring); seeds with replacement when
+    there are several.
+
+    Args:
+        units: (recording key, block, *condition), e.g. (key, block, "stopped").
+        strata: one label per unit, its recording's (the weather preset); when units are drawn, a unit's
+            stratum is its label and its condition.
+
+    Raises:
+        ValueError: ``strata`` does not hold one label per unit, or gives the units of one recording different labels.
     """
-    keys = sorted({key for key, _ in units})
-    unit = "recording" if len(keys) >= MIN_RECORDINGS else "block"
-    cluster = np.array([keys.index(key) for key, _ in units] if unit == "recording" else range(len(units)), dtype=int)
-    n_clusters = len(keys) if unit == "recording" else len(units)
-    resampling = Resampling(unit, n_clusters, len(keys), block_s, tuple(seeds), replicates, level, bootstrap_seed)
+    if len(strata) != len(units):
+        raise ValueError(f"{len(strata)} strata labels for {len(units)} units: give one label per unit")
+    label: dict[str, Hashable] = {}
+    for u, s in zip(units, strata):
+        if label.setdefault(u[0], s) != s:
+            raise ValueError(f"recording {u[0]}: its units are labelled {label[u[0]]!r} and {s!r}; a recording's units share its stratum")
+    keys = sorted(label)
+    shared = sum(n for n in Counter(label.values()).values() if n > 1)
+    unit = "recording" if shared >= MIN_RECORDINGS else "block"
+    if unit == "recording":
+        cluster = np.array([keys.index(u[0]) for u in units], dtype=int)
+        cluster_strata = [label[key] for key in keys]
+    else:
+        cluster = np.arange(len(units))
+        cluster_strata = [(s, *u[2:]) for u, s in zip(units, strata)]
+    sizes = Counter(cluster_strata)
+    resampling = Resampling(unit, len(cluster_strata), len(keys), len(sizes), sum(n == 1 for n in sizes.values()), block_s,
+                            tuple(seeds), replicates, level, bootstrap_seed)
     rng = np.random.default_rng(bootstrap_seed)
     n_seeds = len(seeds)
-    drawn_clusters = rng.multinomial(n_clusters, np.full(n_clusters, 1 / n_clusters), size=replicates) if n_clusters else \
-        np.zeros((replicates, 0), int)
+    drawn_clusters = _stratified_draws(cluster_strata, replicates, rng)
     drawn_seeds = rng.multinomial(n_seeds, np.full(n_seeds, 1 / n_seeds), size=replicates) if n_seeds > 1 else \
         np.ones((replicates, n_seeds), int)
     alone = np.eye(n_seeds) if n_seeds > 1 else np.zeros((0, n_seeds))
     seed_weights = np.vstack([np.ones((1, n_seeds)), alone, drawn_seeds]).astype(float)
     unit_weights = np.vstack([np.ones((1 + len(alone), len(units))), drawn_clusters[:, cluster]]).astype(float)
     return Design(seed_weights, unit_weights, resampling)
+
+
+def _stratified_draws(strata: list[Hashable], replicates: int, rng: np.random.Generator) -> np.ndarray:
+    """(replicates, clusters): how often each cluster is drawn, with replacement within its stratum
+    (``strata``: one label per cluster), so each stratum keeps its count; strata in sorted order."""
+    counts = np.zeros((replicates, len(strata)), int)
+    for stratum in sorted(set(strata)):
+        members = [i for i, s in enumerate(strata) if s == stratum]
+        counts[:, members] = rng.multinomial(len(members), np.full(len(members), 1 / len(members)), size=replicates)
+    return counts
 
 
 def pooled_means(sums: np.ndarray, counts: np.ndarray, d: Design) -> np.ndarray:

@@ -21,6 +21,7 @@ Averages are over frames (each frame's metric, then the mean), as the released c
 """
 
 from collections import defaultdict
+from collections.abc import Iterable
 from typing import Optional
 
 import numpy as np
@@ -111,11 +112,19 @@ class MetricAccumulator:
 
     def mean(self, key: tuple) -> dict[str, float]:
         """Means over frames, and ``frames`` / ``frames_<metric>`` counts."""
-        out: dict[str, float] = {}
-        for name, total in self._sum[key].items():
-            out[name] = total / self._count[key][name]
-        out["frames"] = max(self._count[key].values(), default=0)
-        for name, n in self._count[key].items():
+        return self.pooled([key])
+
+    def pooled(self, keys: Iterable[tuple]) -> dict[str, float]:
+        """Means over the frames of all ``keys`` together (e.g. the units of one condition), counts as :meth:`mean`."""
+        sums: dict[str, float] = defaultdict(float)
+        counts: dict[str, int] = defaultdict(int)
+        for key in keys:
+            for name, total in self._sum.get(key, {}).items():
+                sums[name] += total
+                counts[name] += self._count[key][name]
+        out: dict[str, float] = {name: total / counts[name] for name, total in sums.items()}
+        out["frames"] = max(counts.values(), default=0)
+        for name, n in counts.items():
             if name.startswith("mae_"):
                 out[f"frames_{name}"] = n
         return out

@@ -118,6 +118,11 @@ class Profile:
     # lambda of the SI loss: 1 (the paper's) makes it blind to a constant in log depth, so nothing
     # but long training pins the overall scale that abs rel measures; see the quick profile.
     si_lambda: float = 1.0
+    # where an untrained net's predictions start: False, PyTorch's default bias (the released code's:
+    # about 0.5 in normalised log depth, 58 m, whatever the data); True, the training labels' mean
+    # normalised log depth (the best constant under the loss), so the scale starts right
+    # (ramnet.decoder.Decoder.start_at; README, "Training schedule")
+    start_at_mean_depth: bool = False
     # the multi-scale gradient term: weight 0.25 (released config "grad_loss"), reduced over the batch
     # by "sum" as the released model/loss.py or by "mean" as the paper's Eq. 7-8 (grad_weight_per_image)
     grad_weight: float = 0.25

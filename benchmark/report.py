@@ -6,30 +6,42 @@ values beside ours where the paper gives them, and checks every claim of Sec. V-
 (:mod:`benchmark.claims`): each claim's effect, its paired bootstrap interval over test recordings
 (or blocks of them) and training seeds (:mod:`benchmark.intervals`), and a verdict, "supported",
 "contradicted" or "inconclusive", read from the interval; the same on SI log and median-scaled abs
-rel beside it. Tables of means are means over the training seeds. Figures use matplotlib's Agg backend.
+rel beside it. Right after the claims, the results per condition (:func:`_conditions_section`): each
+model's abs rel and SI log at index 0 per weather preset and on moving and stopped frames, per
+training seed, marked where worse than the constant prediction, and whether the test set is
+balanced (:func:`balance`: a dataset keeps the draw it was generated with; the report only says
+so). Other tables of means are means over the training seeds. Figures use matplotlib's Agg backend.
 
 ``results.json`` (format :data:`RESULTS_FORMAT`; ``/2`` since the seeds and intervals: ``training``
 is {model: {seed: summary}}, ``evaluation`` holds ``per_seed`` and the per-unit metrics of
-:func:`benchmark.evaluate.merge_seeds`, ``claims`` the checked claims, ``intervals`` how they were drawn).
+:func:`benchmark.evaluate.merge_seeds`, ``claims`` the checked claims, ``intervals`` how they were
+drawn; ``/3`` since the conditions: units are (key, block, motion), ``evaluation`` holds
+``presets``, ``constant_conditions`` and per seed ``conditions``, ``intervals`` the strata, and
+``test_set`` is :func:`balance`'s).
 """
 
 import csv
 import io
 import json
 import math
+from collections import Counter
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
+from scenes.config import PRESET_FAMILIES, STOPPED_M_S
+
 from benchmark.claims import CLAIM_METRICS, LABELS, check_claims
 from benchmark.errors import write_atomic
+from benchmark.evaluate import MOTIONS
 from benchmark.metrics import CUTOFFS_M, METRICS
 
-__all__ = ["PAPER", "LABELS", "write_report", "RESULTS_NAME", "RESULTS_FORMAT"]
+__all__ = ["PAPER", "LABELS", "write_report", "balance", "RESULTS_NAME", "RESULTS_FORMAT"]
 
 RESULTS_NAME = "results.json"
-RESULTS_FORMAT = "benchmark-results/2"
+RESULTS_FORMAT = "benchmark-results/3"
 
 #: the paper's EventScape numbers (Sec. V-A text; Fig. 4b itself has no printed values).
 PAPER = {
@@ -38,6 +50,9 @@ PAPER = {
 }
 _DERIVED = {"i"}  # the paper gives I only as "5% higher" than RAM Net
 _METRIC_NAMES = {"abs_rel": "abs rel", "si_log": "SI log", "abs_rel_med": "median-scaled abs rel"}
+_FAMILY = {preset: family for family, pair in PRESET_FAMILIES.items() for preset in pair}
+#: the metrics of the condition tables, with their digits.
+_CONDITION_METRICS = (("abs_rel", 3), ("si_log", 1))
 
 
 def _fmt(v: Optional[float], digits: int = 3) -> str:
@@ -193,6 +208,89 @@ def _claims_section(checked: list[dict[str, Any]], intervals: dict[str, Any]) ->
     return L
 
 
+def _counts(counter: Counter) -> str:
+    return ", ".join(f"{name} {n}" for name, n in counter.items())
+
+
+def balance(presets: dict[str, str], units: Iterable[Sequence]) -> dict[str, Any]:
+    """How evenly the test recordings (``presets``: key -> weather preset) cover the conditions.
+
+    Returns:
+        ``presets`` and ``families`` (:data:`scenes.config.PRESET_FAMILIES`): recordings per preset and
+        per family, zeros included (a preset outside them is its own family); ``stopped_throughout``:
+        the recordings none of whose ``units`` (key, block, motion) is moving; ``unbalanced``: one
+        sentence per finding (counts of presets or of families that differ by more than one, a
+        recording stopped throughout), empty for a balanced set.
+    """
+    per_preset = Counter(dict.fromkeys(_FAMILY, 0))
+    per_preset.update(presets.values())
+    per_family = Counter(dict.fromkeys(PRESET_FAMILIES, 0))
+    per_family.update(_FAMILY.get(p, p) for p in presets.values())
+    units = list(units)
+    moving = {u[0] for u in units if u[2] == MOTIONS[0]}
+    still = sorted({u[0] for u in units} - moving)
+    findings = [f"the {what}' counts differ by more than one ({_counts(counter)})"
+                for what, counter in (("presets", per_preset), ("families", per_family))
+                if max(counter.values()) - min(counter.values()) > 1]
+    findings += [f"the ego car is stopped throughout {key} ({presets[key]})" for key in still]
+    return {"presets": dict(per_preset), "families": dict(per_family), "stopped_throughout": still, "unbalanced": findings}
+
+
+def _balance_line(test_set: dict[str, Any]) -> str:
+    n = sum(test_set["presets"].values())
+    counts = (f"{n} test recording(s); per preset: {_counts(Counter(test_set['presets']))}; "
+              f"per family: {_counts(Counter(test_set['families']))}")
+    if not test_set["unbalanced"]:
+        return f"Test set: {counts}: balanced (counts within one of each other, no recording stopped throughout).\n"
+    return (f"**Unbalanced test set**: {'; '.join(test_set['unbalanced'])}. The dataset keeps the draw it was generated with; "
+            f"the rows below show what each condition weighs in the means ({counts}).\n")
+
+
+def _seed_cells(cells: list[Optional[dict[str, float]]], constant: Optional[float], metric: str, digits: int) -> str:
+    """Each seed's value, bold where worse (higher) than the constant's; – where the seed has no frame there."""
+    out = []
+    for cell in cells:
+        v = None if cell is None else cell.get(metric)
+        worse = v is not None and constant is not None and v > constant
+        out.append(f"**{_fmt(v, digits)}**" if worse else _fmt(v, digits))
+    return " / ".join(out)
+
+
+def _condition_rows(constant: dict[str, dict[str, Any]]) -> list[tuple[str, str]]:
+    """(kind, condition) in report order: the presets as PRESET_FAMILIES lists them (others after), then moving, stopped."""
+    order = {p: i for i, p in enumerate(_FAMILY)}
+    presets = sorted(constant.get("weather", {}), key=lambda p: (order.get(p, len(order)), p))
+    return [("weather", p) for p in presets] + [("motion", m) for m in MOTIONS if m in constant.get("motion", {})]
+
+
+def _conditions_section(ev: dict[str, Any], models: list[str], test_set: dict[str, Any]) -> list[str]:
+    """Per weather preset and per moving / stopped: recordings, index-0 frames, stopped share, the constant, each model per seed."""
+    seeds = list(ev["per_seed"])
+    recordings = Counter(("weather", p) for p in ev["presets"].values())
+    recordings.update(("motion", motion) for _, motion in {(u[0], u[2]) for u in ev["units"]})
+    L = ["## Results per condition (frame index 0)\n", _balance_line(test_set),
+         f"Each model's error right after a frame (index 0) on the frames of each weather preset, and on the frames where the ego "
+         f"car moves or is stopped (below {STOPPED_M_S:g} m/s at the label's time); the constant prediction on every scored grid of "
+         f"the condition. Seed{'s' if len(seeds) > 1 else ''} {' / '.join(map(str, seeds))}; **bold**: worse than the constant. "
+         "Frames: index 0's, and the share of them stopped.\n"]
+    for rate, constant in ev["constant_conditions"].items():
+        for metric, digits in _CONDITION_METRICS:
+            L.append(f"### {_METRIC_NAMES[metric]} per condition, images at {rate:g} Hz\n")
+            L.append("| condition | recordings | frames | stopped | constant | " + " | ".join(LABELS[m] for m in models) + " |")
+            L.append("|---|---:|---:|---:|---:|" + "---:|" * len(models))
+            for kind, condition in _condition_rows(constant):
+                cells = {m: [ev["per_seed"][s]["conditions"].get(rate, {}).get(m, {}).get(kind, {}).get(condition) for s in seeds]
+                         for m in models}
+                held = [c for row in cells.values() for c in row if c]
+                frames = max((c["frames"] for c in held), default=0)
+                stopped = max((c["frames_stopped"] for c in held), default=0)
+                const = constant[kind][condition].get(metric)
+                L.append(f"| {condition} | {recordings[kind, condition]} | {frames} | {f'{stopped / frames:.0%}' if frames else '–'} | "
+                         f"{_fmt(const, digits)} | " + " | ".join(_seed_cells(cells[m], const, metric, digits) for m in models) + " |")
+            L.append("")
+    return L
+
+
 def _markdown(results: dict[str, Any]) -> str:
     ev, prof = results["evaluation"], results["config"]["profile"]
     rates = list(ev["per_index"])
@@ -216,6 +314,7 @@ def _markdown(results: dict[str, Any]) -> str:
              "standard definitions (see benchmark/metrics.py for the released code's quirks). The paper's values are EventScape (CARLA) "
              "numbers from a full-size model: they are a reference for the shape of the results, not a target for this data.\n")
     L += _claims_section(results["claims"], results["intervals"])
+    L += _conditions_section(ev, models, results["test_set"])
     const = ev["constant"]
     for n, rate in enumerate(rates):
         fig = "4b" if rate == 5.0 else ("4c" if rate == 1.0 else "")
@@ -288,6 +387,7 @@ def write_report(run_dir: Path, results: dict[str, Any]) -> dict[str, Path]:
     qualitative = ev.pop("qualitative", [])
     results["claims"], resampling = check_claims(ev)
     results["intervals"] = resampling.to_dict()
+    results["test_set"] = balance(ev["presets"], ev["units"])
     contents = {RESULTS_NAME: (json.dumps(_json_ready(results), indent=1) + "\n").encode(),
                 "results.md": _markdown(results).encode(), "per_frame.csv": _csv_text(ev).encode()}
     rates = list(ev["per_index"])

@@ -21,6 +21,10 @@ from benchmark.train import MODEL_FILES, check_model_folder, check_settings, fin
 
 __all__ = ["check_run_folder"]
 
+#: earlier ``results.json`` formats whose run folder is laid out as now (/2: before the conditions): the run
+#: continues the folder and writes its report anew.
+_CONTINUED_FORMATS = ("benchmark-results/2",)
+
 
 def _check_writable(run_dir: Path) -> None:
     """The folder can be created (if missing) and written: tried, and what the try created is removed again.
@@ -53,7 +57,7 @@ def _recorded_results(path: Path) -> dict[str, Any]:
         results = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError, OSError):
         results = None
-    if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT:
+    if not isinstance(results, dict) or results.get("format") not in (RESULTS_FORMAT, *_CONTINUED_FORMATS):
         raise RunFolderError(f"{path}: not written by `benchmark run` (expected format {RESULTS_FORMAT!r}), and the run "
                              f"would replace it; choose another --out, or move that file away")
     config = results.get("config") if isinstance(results.get("config"), dict) else {}

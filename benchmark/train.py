@@ -385,11 +385,27 @@ def _lr_schedule(optimizer: torch.optim.Optimizer, profile: Profile) -> torch.op
     return torch.optim.lr_scheduler.StepLR(optimizer, step_size=every or 1, gamma=0.5 if every else 1.0)
 
 
+def mean_target(ds: SequenceDataset, label_stride: int = 5) -> float:
+    """The mean training target (normalised log depth) over the pixels the loss counts, every
+    ``label_stride``-th label of every sequence of ``ds``: the constant the loss prefers."""
+    total, count = 0.0, 0
+    for seq in ds.sequences:
+        depth = seq.depth(np.arange(0, len(seq.label_t_us), label_stride))
+        valid = depth > 0  # as SequenceDataset's ``valid``: the sky counts, at Dmax
+        total += float(ds.depth_encoding.encode(depth[valid].astype(np.float64)).sum())
+        count += int(valid.sum())
+    return total / count
+
+
 def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int, device: torch.device) -> _Job:
-    """The seeded net on ``device``, Adam and its schedule, the training samples and the validation samples scored at each validation."""
-    model = place_model(build(name, profile, seed), device, channels_last=profile.channels_last)
+    """The seeded net on ``device`` (started at the training labels' mean depth where the profile says so),
+    Adam and its schedule, the training samples and the validation samples scored at each validation."""
+    net = build(name, profile, seed)
+    train_ds = training_samples(profile, data_root, net.event_input, seed)
+    if profile.start_at_mean_depth and len(train_ds):
+        net.decoder.start_at(mean_target(train_ds))
+    model = place_model(net, device, channels_last=profile.channels_last)
     optimizer = torch.optim.Adam(model.parameters(), lr=profile.lr)
-    train_ds = training_samples(profile, data_root, model.event_input, seed)
     val_ds = SequenceDataset(data_root, "val", step=profile.val_step, crop_size=None, hflip=False,
                              sequence_length=profile.sequence_length, event_input=model.event_input, seed=seed)
     if len(train_ds) == 0 or len(val_ds) == 0:

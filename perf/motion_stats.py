@@ -17,7 +17,10 @@ and over the whole drives after the fixed part of the lead-in (what clips are dr
   stops/min   stops per minute (speed falling below 0.3 m/s, counted again only after it rose above 2 m/s);
   dive        the largest nose-down pitch while braking at 3 m/s^2 or more (deg), with the largest deceleration;
   turn roll   the largest roll towards the outside of a turn (|yaw rate| > 10 deg/s, deg), with the lateral
-              acceleration (m/s^2) there; and the largest at 25-36 km/h (a ~30 km/h turn).
+              acceleration (m/s^2) there; and the largest at 25-36 km/h (a ~30 km/h turn);
+  still       the share of 4 s and of 8 s windows (every 0.5 s along the drives) in which the car never
+              moves (below scenes.STOPPED_M_S throughout): the share of still clips a real drive has,
+              scenes.config.STILL_SHARE (docs/REALISM.md, "Still clips"); the clips' own share beside it.
 The last line gives the physics cost of the lead-in's spread: the mean drawn extra seconds times the
 measured cost of one physics step. Re-run it whenever the driver or the traffic rules change.
 """
@@ -32,16 +35,18 @@ import numpy as np
 
 import scenes
 from eventsim.render.config import RenderConfig
+from scenes.config import STOPPED_M_S
 from eventsim.seeds import sequence_seed
 
 # --- figures
 YAW_RATE_DEG_S = 5.0
-STOP_M_S, MOVING_M_S = 0.3, 2.0
+STOP_M_S, MOVING_M_S = STOPPED_M_S, 2.0
 FIRM_BRAKING_M_S2 = 3.0
 TURN_SPEED_M_S = (25 / 3.6, 36 / 3.6)
 TURN_YAW_DEG_S = 10.0
 SPEED_BINS = (0.0, 0.3, 3.0, 6.0, 9.0, 12.0, 15.0, math.inf)
 SAMPLE_EVERY = 10  # physics steps between samples: 100 Hz
+STILL_WINDOWS_S, STILL_STRIDE_S = (4.0, 8.0), 0.5
 AREAS = {1: (None,), 2: (None,), 3: (None,), 5: ("val", "test")}
 
 
@@ -86,12 +91,22 @@ def _stops(speed: np.ndarray) -> int:
 def _clip_figures(s: np.ndarray) -> dict:
     speed, yaw, pitch, roll = s.T
     return {"yaw": np.abs(yaw).max() > YAW_RATE_DEG_S, "stop_start": speed.min() < STOP_M_S and speed.max() > MOVING_M_S,
+            "still": speed.max() < STOP_M_S,
             "pitch_range": np.ptp(pitch), "roll_range": np.ptp(roll),
             "speed_hist": np.histogram(speed, bins=SPEED_BINS)[0]}
 
 
+def _still_windows(speed: np.ndarray, window_s: float, dt: float) -> tuple[int, int]:
+    """(still windows, windows) of ``window_s`` seconds every STILL_STRIDE_S along a speed trace."""
+    n, stride = int(round(window_s / dt)), int(round(STILL_STRIDE_S / dt))
+    if len(speed) < n:
+        return 0, 0
+    starts = range(0, len(speed) - n + 1, stride)
+    return sum(bool(speed[i:i + n].max() < STOP_M_S) for i in starts), len(starts)
+
+
 def _drive_figures(s: np.ndarray) -> dict:
-    """Stops, braking dive and turn roll over a drive's samples (after the fixed lead-in)."""
+    """Stops, braking dive, turn roll and still windows over a drive's samples (after the fixed lead-in)."""
     speed, yaw, pitch, roll = s.T
     dt = SAMPLE_EVERY / 1000
     w = 5  # the deceleration over 0.1 s, centred; none at the ends
@@ -106,7 +121,8 @@ def _drive_figures(s: np.ndarray) -> dict:
             "dive": pitch[firm].max() if firm.any() else math.nan, "decel": decel[firm].max() if firm.any() else math.nan,
             "turn_roll": outward[k] if turning.any() else math.nan,
             "lateral": abs(speed[k] * math.radians(yaw[k])) if turning.any() else math.nan,
-            "roll_30": outward[at_30].max() if at_30.any() else math.nan}
+            "roll_30": outward[at_30].max() if at_30.any() else math.nan,
+            **{f"still_{w:g}": _still_windows(speed, w, dt) for w in STILL_WINDOWS_S}}
 
 
 def _fmt(v: float, spec: str = ".2f") -> str:
@@ -121,12 +137,15 @@ def _row(name: str, runs: list[dict]) -> str:
     pick = lambda key: np.array([d[key] for d in drives], float)  # noqa: E731
     dive, decel, turn, lateral, roll_30 = pick("dive"), pick("decel"), pick("turn_roll"), pick("lateral"), pick("roll_30")
     k = int(np.nanargmax(dive)) if np.isfinite(dive).any() else 0
+    still = {w: np.sum([d[f"still_{w:g}"] for d in drives], 0) for w in STILL_WINDOWS_S}
+    still_text = " / ".join(f"{100 * a / max(b, 1):.1f}% of {b}" for a, b in still.values())
     j = int(np.nanargmax(turn)) if np.isfinite(turn).any() else 0
     return (f"| {name} | {len(runs)} | {100 * np.mean([c['yaw'] for c in clips]):.0f}% | "
             f"{100 * np.mean([c['stop_start'] for c in clips]):.0f}% | {pick('stops').sum() / pick('minutes').sum():.2f} | {hist} | "
             f"{np.median([c['pitch_range'] for c in clips]):.2f} | {np.median([c['roll_range'] for c in clips]):.2f} | "
             f"{_fmt(dive[k])} at {_fmt(decel[k], '.1f')} | {_fmt(turn[j])} at {_fmt(lateral[j], '.1f')} | "
-            f"{_fmt(np.nanmax(roll_30) if np.isfinite(roll_30).any() else math.nan)} |")
+            f"{_fmt(np.nanmax(roll_30) if np.isfinite(roll_30).any() else math.nan)} | {still_text} | "
+            f"{100 * np.mean([c['still'] for c in clips]):.0f}% |")
 
 
 def main() -> None:
@@ -150,8 +169,9 @@ def main() -> None:
     print(f"{a.clip:g} s clips after a lead-in of {a.lead_in:g} s + U[0, {a.spread:g}] s, master seed {a.seed}\n")
     edges = ", ".join(f"{lo:g}-{hi:g}" for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:]))
     print(f"| town | clips | yaw > {YAW_RATE_DEG_S:g} deg/s | stop/start | stops/min | speed % ({edges} m/s) | "
-          "pitch range (deg) | roll range (deg) | dive (deg) at decel (m/s^2) | turn roll (deg) at a_y (m/s^2) | roll, ~30 km/h turn (deg) |")
-    print("|---|--:|--:|--:|--:|---|--:|--:|--:|--:|--:|")
+          "pitch range (deg) | roll range (deg) | dive (deg) at decel (m/s^2) | turn roll (deg) at a_y (m/s^2) | roll, ~30 km/h turn (deg) | "
+          f"still windows ({' / '.join(f'{w:g} s' for w in STILL_WINDOWS_S)}) | still clips |")
+    print("|---|--:|--:|--:|--:|---|--:|--:|--:|--:|--:|--:|--:|")
     for town in a.towns:
         for split in AREAS[town]:
             group = [r for r in runs if r["town"] == town and (split is None or r["split"] == split)]

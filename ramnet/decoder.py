@@ -16,6 +16,7 @@ Two skip layouts exist in the released code, and both are kept:
 from collections.abc import Sequence
 from typing import Optional
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -70,3 +71,12 @@ class Decoder(nn.Module):
                 raise ValueError("this decoder has a head skip: pass head=, the (N, base, H, W) head output")
             x = x + head
         return torch.sigmoid(self.pred(x))
+
+    @torch.no_grad()
+    def start_at(self, log_depth: float) -> None:
+        """Set the prediction conv's bias so that an untrained net predicts about ``log_depth`` (normalised,
+        in (0, 1)) everywhere: the sigmoid's inverse of it. PyTorch's default bias (the released code's)
+        starts every prediction near 0.5, 58 m at the EventScape encoding, whatever the data's depths."""
+        if not 0.0 < log_depth < 1.0:
+            raise ValueError(f"start_at: normalised log depth must lie in (0, 1), got {log_depth}")
+        self.pred.conv.bias.fill_(float(np.log(log_depth / (1.0 - log_depth))))

@@ -293,8 +293,12 @@ def _static_classes(plan: Plan) -> dict[str, int]:
     return classes
 
 
-def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None = None, visual: bool = True) -> Scene:
+def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None = None, visual: bool = True,
+                preset: str | None = None) -> Scene:
     """Build the world of one sequence (see the module docstring). Raises SceneError for a bad town/split.
+
+    ``preset``: the weather preset (:func:`scenes.config.sequence_preset` spreads them over the
+    splits); None draws it from the seed. Either way the rest of the weather is drawn from the seed.
 
     ``visual=False`` builds the same sequence for physics alone (tests, statistics): no materials or
     textures, no far field, lamp pools or parked cars, and of the static plan only the tagged geoms
@@ -305,7 +309,7 @@ def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None
     plan = town_plan(town, area)
     ss = np.random.SeedSequence([int(seed) & ((1 << 63) - 1), town])
     r_weather, r_route, r_traffic, r_peds, r_parked, r_textures, r_signals = (np.random.default_rng(s) for s in ss.spawn(7))
-    weather = draw_weather(r_weather)
+    weather = draw_weather(r_weather, preset)
 
     spec = _new_spec(town, area, camera, weather)
     mats = _Materials(spec, r_textures, weather) if visual else None

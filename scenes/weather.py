@@ -15,6 +15,8 @@ lights); ``wet`` in [0, 1] darkens the road and strengthens its markings (read b
 
 import numpy as np
 
+from scenes.errors import SceneConfigError
+
 __all__ = ["PRESETS", "draw_weather"]
 
 _NO_FOG = None
@@ -43,10 +45,17 @@ PRESETS = {
 }
 
 
-def draw_weather(rng: np.random.Generator) -> dict:
+def draw_weather(rng: np.random.Generator, preset: str | None = None) -> dict:
     """A JSON-able weather description: preset name, key light direction (unit vector the light travels),
-    colours, fog (None: no fog), and what is lit. The same ``rng`` state gives the same dict."""
-    name = list(PRESETS)[int(rng.integers(len(PRESETS)))]
+    colours, fog (None: no fog), and what is lit. The same ``rng`` state gives the same dict.
+
+    ``preset`` (a name of :data:`PRESETS`) replaces the drawn preset, which is drawn all the same, so
+    the other draws, and a sequence drawn without it, are as before (the split rule of
+    :mod:`scenes.config` chooses it)."""
+    drawn = list(PRESETS)[int(rng.integers(len(PRESETS)))]
+    if preset is not None and preset not in PRESETS:
+        raise SceneConfigError(f"unknown weather preset {preset!r}: known presets are {', '.join(PRESETS)}")
+    name = drawn if preset is None else preset
     p = PRESETS[name]
     elev = np.radians(rng.uniform(*p["elev"]))
     azim = rng.uniform(0, 2 * np.pi)

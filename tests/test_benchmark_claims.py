@@ -32,7 +32,7 @@ def _evaluation(curves_by_seed, *, recordings=8, blocks=1, noise=0.0, rng_seed=0
     """An evaluation as merge_seeds returns it: per unit, each curve value times (1 + noise z), z ~ N(0, 1)
     per unit, model, index and seed. ``si_log``: {(rate, model, index): value} overrides the SI log means."""
     rng = np.random.default_rng(rng_seed)
-    units = [[f"town05/seq_{2 * r + 1:04d}", b] for r in range(recordings) for b in range(blocks)]
+    units = [[f"town05/seq_{2 * r + 1:04d}", b, "moving"] for r in range(recordings) for b in range(blocks)]
     per_seed = {}
     for seed, curves in curves_by_seed.items():
         per_unit = {}
@@ -45,6 +45,7 @@ def _evaluation(curves_by_seed, *, recordings=8, blocks=1, noise=0.0, rng_seed=0
                     per_unit.setdefault(rate, {}).setdefault(model, {})[index] = cell
         per_seed[seed] = {"per_unit": per_unit}
     return {"per_seed": per_seed, "units": units, "block_s": 2.0, "grids_per_frame": {5.0: 5, 1.0: 25},
+            "presets": {u[0]: "clear_noon" for u in units},  # one stratum: the draws of an unstratified bootstrap
             "constant_per_unit": {rate: _cell([CONSTANT] * len(units)) for rate in (5.0, 1.0)}}
 
 
@@ -97,8 +98,9 @@ def test_seeded_and_reproducible():
     ev = _two_models(0.1, 10)
     assert check_claims(ev) == check_claims(ev)
     units, seeds = [tuple(u) for u in ev["units"]], [0]
-    a, b = design(units, seeds, 2.0), design(units, seeds, 2.0, bootstrap_seed=1)
-    assert np.array_equal(a.unit_weights, design(units, seeds, 2.0).unit_weights)
+    strata = ["clear_noon"] * len(units)
+    a, b = design(units, seeds, 2.0, strata=strata), design(units, seeds, 2.0, strata=strata, bootstrap_seed=1)
+    assert np.array_equal(a.unit_weights, design(units, seeds, 2.0, strata=strata).unit_weights)
     assert not np.array_equal(a.unit_weights, b.unit_weights)
 
 
@@ -113,7 +115,7 @@ def test_few_recordings_resample_blocks_and_too_few_units_give_no_interval():
 
 
 def test_blocks_of_a_recording_are_drawn_together_with_enough_recordings():
-    d = design([("a", 0), ("a", 1), *[(f"r{i}", 0) for i in range(MIN_RECORDINGS - 1)]], [0], 2.0)
+    d = design([("a", 0), ("a", 1), *[(f"r{i}", 0) for i in range(MIN_RECORDINGS - 1)]], [0], 2.0, strata=["fog"] * (MIN_RECORDINGS + 1))
     replicates = d.unit_weights[d.replicates]
     assert np.array_equal(replicates[:, 0], replicates[:, 1])  # the two blocks of recording a
     assert (replicates.sum(axis=1) >= MIN_RECORDINGS).all()
@@ -194,7 +196,7 @@ def test_verdict_from_the_interval_and_region():
 
 
 def test_pooled_means_weight_frames_and_draws_by_hand():
-    d = design([("a", 0), ("b", 0)], [0], 2.0, replicates=1)
+    d = design([("a", 0), ("b", 0)], [0], 2.0, strata=["fog", "fog"], replicates=1)
     d.unit_weights[1] = [2.0, 0.0]  # a drawn twice, b never
     sums, counts = np.array([[3.0, 10.0]]), np.array([[3.0, 5.0]])  # means 1 and 2 over 3 and 5 frames
     assert pooled_means(sums, counts, d) == pytest.approx([13 / 8, 1.0])

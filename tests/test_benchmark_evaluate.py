@@ -143,7 +143,7 @@ def test_scoring_rule_and_blocks_by_hand():
 
 def test_per_unit_records_add_up_to_the_grand_means(stream_root):
     ev = _evaluate(stream_root, warmup=10, block_s=0.4)  # 2 frames per block at 5 Hz: blocks 0, 1, 2
-    assert ev["units"] == [[KEY, 0], [KEY, 1], [KEY, 2]]
+    assert ev["units"] == [[KEY, 0, "moving"], [KEY, 1, "moving"], [KEY, 2, "moving"]]  # the car drives throughout
     for rate in (5.0, 1.0):
         for model, curve in ev["per_index"][rate].items():
             for index, means in curve.items():

@@ -97,6 +97,17 @@ def test_a_run_with_more_seeds_continues_the_folder(tmp_path):
         check_run_folder(tmp_path / "run", two)
 
 
+def test_a_run_folder_of_the_previous_results_format_continues(tmp_path):
+    """benchmark-results/2 (before the conditions) has the same layout: its run is continued, its report written anew."""
+    path = tmp_path / "run" / "results.json"
+    _write_run(tmp_path / "run", "results.json", SMOKE, 0)
+    path.write_text(json.dumps({**json.loads(path.read_text()), "format": "benchmark-results/2"}))
+    check_run_folder(tmp_path / "run", SMOKE)
+    path.write_text(json.dumps({**json.loads(path.read_text()), "format": "benchmark-results/1"}))  # the one-seed layout's
+    with pytest.raises(RunFolderError, match="not written by `benchmark run`"):
+        check_run_folder(tmp_path / "run", SMOKE)
+
+
 def test_run_folder_of_the_one_seed_layout_is_refused(tmp_path):
     folder = tmp_path / "run" / "models" / "i"
     folder.mkdir(parents=True)

@@ -45,7 +45,7 @@ def test_every_stage_ran_and_left_its_files(smoke_run):
     results = json.loads((run / "results.json").read_text())
     assert results["data"]["stages"]["render_s"] > 0 and results["data"]["stages"]["convert_s"] > 0
     assert results["data"]["manifest_sha256"] and results["versions"]["torch"] and results["machine"]["cpus"]
-    assert results["format"] == "benchmark-results/2" and results["config"]["seeds"] == [0]
+    assert results["format"] == "benchmark-results/3" and results["config"]["seeds"] == [0]
     for name in MODEL_NAMES:
         t = results["training"][name]["0"]
         assert t["iterations"] == SMOKE.iterations and t["best_iteration"] > 0, name
@@ -77,6 +77,15 @@ def test_every_stage_ran_and_left_its_files(smoke_run):
     assert [c["id"] for c in results["claims"]] == [c.id for c in CLAIMS]
     assert {c["verdict"] for c in results["claims"]} <= {"supported", "contradicted", "inconclusive", "untested"}
     assert results["intervals"]["unit"] == "block" and results["intervals"]["seeds"] == [0]
+    # the conditions: every test recording's preset, tables per preset and motion that add up to index 0's frames
+    test_keys = results["data"]["splits"]["test"]
+    assert set(ev["presets"]) == set(test_keys) and sum(results["test_set"]["presets"].values()) == len(test_keys)
+    assert {u[2] for u in units} <= {"moving", "stopped"} and results["intervals"]["strata"] >= len(set(ev["presets"].values()))
+    for rate in ("5.0", "1.0"):
+        for model, conditions in ev["per_seed"]["0"]["conditions"][rate].items():
+            for kind in ("weather", "motion"):
+                assert sum(c["frames"] for c in conditions[kind].values()) == ev["per_index"][rate][model]["0"]["frames"], (rate, model)
+        assert set(ev["constant_conditions"][rate]["weather"]) == set(ev["presets"].values())
 
 
 def test_report_tables_are_filled(smoke_run):
@@ -103,6 +112,12 @@ def test_report_tables_are_filled(smoke_run):
     assert "0.198" in md  # the paper's RAM Net value beside ours
     claims_table = next(t for t in tables if t.startswith("Claims"))
     assert all(f"| {c.id} (" in claims_table for c in CLAIMS) and "Intervals: " in claims_table
+    assert re.search(r"\d+ in \d+ strata|\d+ strata, ", claims_table)  # the interval's sentence counts its strata
+    conditions = next(t for t in tables if t.startswith("Results per condition"))
+    assert tables.index(conditions) == tables.index(claims_table) + 1  # right after the claims
+    assert "### abs rel per condition, images at 5 Hz" in conditions and "### SI log per condition, images at 1 Hz" in conditions
+    presets = set(json.loads((run / "results.json").read_text())["evaluation"]["presets"].values())
+    assert all(f"\n| {p} | " in conditions for p in presets)
 
 
 def test_every_model_is_trained_and_evaluated_for_every_seed(smoke_run, tmp_path, monkeypatch):

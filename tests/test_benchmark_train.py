@@ -175,3 +175,38 @@ def test_paper_profile_trains_end_to_end_at_tiny_size(tiny_data, tmp_path):
     assert extra["iteration"] == 1 and model.build_options["base_channels"] == 32
     history = [json.loads(line) for line in (model_dir(tmp_path, "ramnet", 0) / "history.jsonl").read_text().splitlines()]
     assert len(history) == 1 and history[0]["lr"] == paper.lr and history[0]["val_loss"] == done["best_val_loss"]
+
+
+# --- where an untrained net's predictions start (Profile.start_at_mean_depth)
+
+def test_mean_target_is_the_labels_mean_normalised_log_depth(tmp_path):
+    from test_ramnet_datasets import H, LABEL_HZ, SECONDS, W, _depth_of_label, _write_sequence
+
+    from benchmark.train import mean_target
+    from eventsim.formats.manifest import MANIFEST_FORMAT, save_manifest
+    from ramnet.datasets import SequenceDataset
+
+    keys = ["town01/seq_0000", "town02/seq_0000"]
+    for i, key in enumerate(keys):
+        _write_sequence(tmp_path, key, i)
+    save_manifest(tmp_path, {"format": MANIFEST_FORMAT, "configs": {}, "sequences": {k: {"split": "train", "files": {}} for k in keys}})
+    ds = SequenceDataset(tmp_path, "train", crop_size=None, sequence_length=1)
+    enc = ramnet.DepthEncoding()
+    labels = range(0, int(SECONDS * LABEL_HZ) + 1, 5)
+    # every label: one sky pixel at Dmax (encoded 1), the rest at the label's depth
+    want = sum((H * W - 1) * float(enc.encode(_depth_of_label(j))) + 1.0 for j in labels) / (len(labels) * H * W)
+    assert mean_target(ds) == pytest.approx(want, rel=1e-6)  # encode works in float32
+
+
+@pytest.mark.parametrize("name", ["ramnet", "e", "i", "ei", "ei-ff"])
+def test_start_at_sets_every_models_untrained_prediction(name):
+    torch.manual_seed(0)
+    model = ramnet.build_model(name, base_channels=4).eval()
+    model.decoder.start_at(0.3)
+    torch.nn.init.zeros_(model.decoder.pred.conv.weight)  # what the bias alone predicts
+    grids = 1 if name == "ei-ff" else 5
+    with torch.no_grad():
+        predictions, _ = model(torch.randn(1, 2, grids, 5, 16, 16), torch.rand(1, 2, 1, 16, 16), None)
+    assert torch.allclose(predictions, torch.tensor(0.3), atol=1e-6)
+    with pytest.raises(ValueError, match="in \\(0, 1\\)"):
+        model.decoder.start_at(1.0)

@@ -14,7 +14,7 @@ from eventsim.formats.manifest import MANIFEST_FORMAT, save_manifest
 from eventsim.formats.render_zarr import RenderWriter
 
 H, W = 16, 24
-RENDER_HZ, LABEL_HZ = 500, 25
+RENDER_HZ, LABEL_HZ, VEHICLE_HZ = 500, 25, 1000
 SECONDS = 1.24  # 31 label intervals: 6 packages at 5 Hz, 1 at 1 Hz
 FRAME_DT = 1_000_000 // RENDER_HZ
 LABEL_DT = 1_000_000 // LABEL_HZ
@@ -24,13 +24,16 @@ def _depth_of_label(j: int) -> float:
     return 5.0 + 3.0 * j  # encodes the label index, so a target tells which label it is
 
 
-def _write_sequence(root, key: str, seed: int) -> None:
+def _write_sequence(root, key: str, seed: int, *, preset: str = "clear_noon", speed=lambda t_s: 5.0) -> None:
+    """A sequence of SECONDS under weather ``preset``, the ego car at ``speed(t)`` m/s (t in seconds) at 1 kHz."""
     rng = np.random.default_rng(seed)
     n_frames = int(SECONDS * RENDER_HZ) + 1
     n_labels = int(SECONDS * LABEL_HZ) + 1
+    n_vehicle = int(SECONDS * VEHICLE_HZ) + 1
     attrs = {"town": 1, "sequence": 0, "seed": seed, "render_rate_hz": RENDER_HZ, "label_rate_hz": LABEL_HZ,
-             "physics_rate_hz": 1000, "camera": {"width": W, "height": H}, "max_depth_m": 1000.0}
-    with RenderWriter(root / key / "render.zarr", height=H, width=W, n_frames=n_frames, n_labels=n_labels, n_vehicle=4, attrs=attrs) as w:
+             "physics_rate_hz": VEHICLE_HZ, "camera": {"width": W, "height": H}, "max_depth_m": 1000.0, "weather": {"name": preset}}
+    with RenderWriter(root / key / "render.zarr", height=H, width=W, n_frames=n_frames, n_labels=n_labels, n_vehicle=n_vehicle,
+                      attrs=attrs) as w:
         for f in range(n_frames):
             w.add_frame(f * FRAME_DT, np.full((H, W), f % 256, np.uint8))
         for j in range(n_labels):
@@ -41,8 +44,8 @@ def _write_sequence(root, key: str, seed: int) -> None:
             w.add_label(j * LABEL_DT, rgb, depth, np.zeros((H, W), np.uint8))
         state = {"position": np.zeros(3), "quat_wxyz": np.array([1.0, 0, 0, 0]), "lin_vel": np.zeros(3),
                  "ang_vel": np.zeros(3), "speed": 0.0, "steer": 0.0, "throttle": 0.0, "brake": 0.0}
-        for v in range(4):
-            w.add_vehicle(v * 1000, state)
+        for v in range(n_vehicle):
+            w.add_vehicle(v * 1_000_000 // VEHICLE_HZ, {**state, "speed": speed(v / VEHICLE_HZ)})
     # events: in label interval j (t in [L_{j-1}, L_j)) only at column j % W, so alignment is visible
     xs, ys, ts, ps = [], [], [], []
     for j in range(1, n_labels):

@@ -7,7 +7,7 @@ import click
 from click.core import ParameterSource
 
 from eventsim.convert.command import CONVERT_OPTIONS, convert_options, pop_convert_config
-from eventsim.render.config import RenderConfig
+from eventsim.render.config import CONDITIONS, RenderConfig
 
 __all__ = ["render"]
 
@@ -45,6 +45,10 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--view-distance", type=float, default=RenderConfig.view_distance_m, show_default=True, help="Beyond this (m) only geometry imaging at least 3 pixels is drawn (buildings, the far field); 0 draws everything.")
 @click.option("--supersample", type=int, default=RenderConfig.supersample, show_default=True, help="Anti-aliasing: each gray/rgb pixel averages N x N samples, 1 to 4 (1: none); depth and labels stay exact.")
 @click.option("--shadows/--no-shadows", default=RenderConfig.shadows, show_default=True, help="Sun shadows (shadow maps); about halves the render speed on a CPU.")
+@click.option("--conditions", type=click.Choice(CONDITIONS), default=RenderConfig.conditions, show_default=True,
+              help="balanced: the weather presets spread evenly over each split, still clips (the car never moves) kept only in "
+                   "their share of a drive, re-drawn elsewhere (README, 'Generating data'); drawn: both left to each sequence's seed, as "
+                   "datasets made before the rule.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True, help="Sequences rendered in parallel, one process each.")
 @click.option("--overwrite", is_flag=True, help="Re-render sequences that already exist.")
 @click.option("--ray-address", default=None, help="Run the sequences as tasks on this Ray cluster ('auto', HOST:PORT, or 'local'); --out must be on a file system every node shares (docs/SCALING.md).")
@@ -56,7 +60,7 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.pass_context
 def render(ctx: click.Context, town: int, sequences: int, first: int, seconds: float, lead_in: float, lead_in_spread: float,
            root: Path, seed: int, resolution: tuple[int, int], hfov: float, rate: int, label_rate: int, view_distance: float,
-           supersample: int, shadows: bool, workers: int, overwrite: bool, ray_address: str | None, events: bool,
+           supersample: int, shadows: bool, conditions: str, workers: int, overwrite: bool, ray_address: str | None, events: bool,
            keep_frames: bool, **options: Any) -> None:
     """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz; with
     --events, their events.h5 too (the event-model options apply only then)."""
@@ -67,6 +71,6 @@ def render(ctx: click.Context, town: int, sequences: int, first: int, seconds: f
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, lead_in_spread_s=lead_in_spread, width=width, height=height,
                           hfov_deg=hfov, rate_hz=rate, label_rate_hz=label_rate, view_distance_m=view_distance or None,
-                          supersample=supersample, shadows=shadows, keep_frames=keep_frames or not events)
+                          supersample=supersample, shadows=shadows, keep_frames=keep_frames or not events, conditions=conditions)
     render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
                    overwrite=overwrite, ray_address=ray_address, events=convert_config if events else None)

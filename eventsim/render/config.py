@@ -8,7 +8,7 @@ import numpy as np
 from eventsim.errors import ConfigError, check_number
 from scenes.camera import CameraConfig
 
-__all__ = ["RenderConfig", "check_keep_frames", "recorded_render_config", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
+__all__ = ["RenderConfig", "CONDITIONS", "check_keep_frames", "recorded_render_config", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
 
 # events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
 MAX_SECONDS = 3600.0
@@ -17,6 +17,8 @@ MAX_SECONDS = 3600.0
 MAX_LEAD_IN_S = 600.0
 # The lead-in's draw is its own stream of the sequence seed: (seed, this constant).
 LEAD_IN_STREAM = 0x1EAD_1
+# How a sequence's conditions are chosen (the ``conditions`` field).
+CONDITIONS = ("balanced", "drawn")
 # Samples per pixel side; 4 (16 samples) already costs about 10x a plain frame on llvmpipe.
 MAX_SUPERSAMPLE = 4
 # The camera's largest image side (scenes.CameraConfig).
@@ -70,6 +72,10 @@ class RenderConfig:
     # (``eventsim render --events``), which converts them as they are drawn, may drop them: they
     # are most of the store and nothing but a later conversion reads them (check_keep_frames).
     keep_frames: bool = True
+    # "balanced": the weather presets spread over each split by rule and still clips kept only in
+    # their share (scenes.config); "drawn": both left to each sequence's seed, as renders before
+    # the rule were (recorded_render_config), so such a dataset keeps its draw.
+    conditions: str = "balanced"
 
     def __post_init__(self) -> None:
         # Every range has a documented maximum, so that no value (inf, NaN, 1e300) reaches the
@@ -94,6 +100,8 @@ class RenderConfig:
         check_number("min_pixel_radius", self.min_pixel_radius, 0, 100, unit="pixels")
         check_number("far_pixel_radius", self.far_pixel_radius, 0, 100, unit="pixels")
         _set(self, "supersample", check_number("--supersample", self.supersample, 1, MAX_SUPERSAMPLE, integer=True))
+        if self.conditions not in CONDITIONS:
+            raise ConfigError(f"--conditions must be one of {', '.join(CONDITIONS)}, got {self.conditions!r}")
         for name in ("shadows", "keep_frames"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
@@ -139,11 +147,13 @@ class RenderConfig:
         """The fewest physics steps driven before the first vehicle state (the lead-in without its spread)."""
         return int(round(self.lead_in_s * self.physics_rate_hz))
 
-    def lead_in_steps(self, seed: int) -> int:
+    def lead_in_steps(self, seed: int, draw: int = 0) -> int:
         """Physics steps sequence ``seed`` drives before its first vehicle state: ``lead_in_s`` plus a uniform draw
-        in [0, ``lead_in_spread_s``] from an independent Generator on (seed, LEAD_IN_STREAM)."""
+        in [0, ``lead_in_spread_s``] from an independent Generator on (seed, LEAD_IN_STREAM), or for a still
+        clip's ``draw``-th redraw (scenes.config.still_allowed) on (seed, LEAD_IN_STREAM, draw)."""
+        stream = [int(seed), LEAD_IN_STREAM] + ([int(draw)] if draw else [])
         # abs: -0.0 passes the >= 0 check but numpy refuses it as the high end; every other value is unchanged
-        spread_s = np.random.default_rng([int(seed), LEAD_IN_STREAM]).uniform(0.0, abs(self.lead_in_spread_s))
+        spread_s = np.random.default_rng(stream).uniform(0.0, abs(self.lead_in_spread_s))
         return int(round((self.lead_in_s + spread_s) * self.physics_rate_hz))
 
     @property
@@ -169,8 +179,9 @@ class RenderConfig:
 def recorded_render_config(d: dict[str, Any]) -> dict[str, Any]:
     """A recorded render config (render.zarr's ``config`` attribute, dataset.json's ``configs.render``)
     with the value a field had before it existed: ``keep_frames`` True, since every earlier render kept
-    its frames. Comparing through this keeps files written before the field up to date."""
-    return {"keep_frames": True, **d}
+    its frames; ``conditions`` "drawn", since earlier renders left them to the seed. Comparing through
+    this keeps files written before the field up to date."""
+    return {"keep_frames": True, "conditions": "drawn", **d}
 
 
 def check_keep_frames(config: RenderConfig, fused: bool) -> None:

@@ -26,6 +26,7 @@ from eventsim.parallel import run_tasks
 from eventsim.render.config import RenderConfig, check_keep_frames, recorded_render_config
 from eventsim.seeds import check_master_seed
 from scenes import TOWNS
+from scenes.config import is_still
 
 if TYPE_CHECKING:
     from eventsim.convert.config import ConvertConfig
@@ -59,10 +60,13 @@ def _check_request(town: int, sequences: int, first: int, master_seed: int) -> t
 
 
 def _render_entry(root: Path, key: str) -> dict[str, Any]:
-    """A sequence's manifest fields, read back from its render.zarr attributes."""
-    attrs = open_render(root / key / RENDER_NAME).attrs
+    """A sequence's manifest fields, read back from its render.zarr: its attributes, its weather preset,
+    and whether the ego car never moves in it (``still``, :func:`scenes.config.is_still`)."""
+    group = open_render(root / key / RENDER_NAME)
+    attrs = group.attrs
     return {"town": attrs["town"], "index": attrs["sequence"], "split": attrs["split"], "seed": attrs["seed"],
-            "master_seed": attrs["master_seed"], "render_config": attrs["config"]}
+            "master_seed": attrs["master_seed"], "render_config": attrs["config"], "weather": attrs["weather"]["name"],
+            "still": is_still(group["vehicle/speed"][:])}
 
 
 def _file_in_the_way(root: Path, key: str) -> Path | None:

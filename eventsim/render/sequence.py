@@ -31,6 +31,7 @@ from eventsim.parallel import Progress  # noqa: E402
 from eventsim.render.config import RenderConfig, check_keep_frames  # noqa: E402
 from eventsim.render.renderer import CameraRenderer  # noqa: E402
 from eventsim.seeds import STAGE_CONVERT, sequence_seed  # noqa: E402
+from scenes.config import MAX_STILL_REDRAWS, is_still, sequence_preset, still_allowed  # noqa: E402
 
 __all__ = ["render_sequence", "sequence_attrs", "camera_renderer", "weather_fog"]
 
@@ -38,7 +39,8 @@ log = logging.getLogger(__name__)
 
 
 def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split: str, config: RenderConfig,
-                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene") -> dict[str, Any]:
+                   model: mujoco.MjModel, renderer: CameraRenderer, scene: "scenes.Scene", lead_in_steps: int,
+                   draw: int = 0) -> dict[str, Any]:
     """The group attributes of render.zarr: provenance, clocks, camera and classes."""
     cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, scenes.CAMERA_NAME)
     camera = renderer.intrinsics.to_dict()
@@ -59,7 +61,9 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
         "label_rate_hz": config.label_rate_hz,
         "physics_rate_hz": config.physics_rate_hz,
         # the seconds driven before t = 0: config's lead_in_s plus this sequence's draw from its spread
-        "lead_in_s": config.lead_in_steps(seed) / config.physics_rate_hz,
+        "lead_in_s": lead_in_steps / config.physics_rate_hz,
+        # which draw of the lead-in the clip comes from: 0, or the redraw of a still clip (render_sequence)
+        "lead_in_draw": draw,
         "camera": camera,
         "max_depth_m": config.max_depth_m,
         "classes": {str(k): v for k, v in scenes.CLASSES.items()},
@@ -135,6 +139,10 @@ class _FusedEvents:
             self._converter.abort()
 
 
+class _StillClip(Exception):
+    """Raised inside the writers' blocks to discard a still clip that its slot does not allow."""
+
+
 def render_sequence(*, root: str, town: int, index: int, master_seed: int, config: dict[str, Any],
                     events: dict[str, Any] | None = None, progress: Progress | None = None) -> str:
     """Render sequence ``index`` of ``town`` into ``root/townNN/seq_NNNN/render.zarr``; return its path.
@@ -146,31 +154,58 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
     records it), so a later convert finds it up to date. events.h5 is renamed into place after
     render.zarr; a failure before leaves no events file.
 
+    With ``conditions`` "balanced" the weather preset comes from the split rule
+    (:func:`scenes.config.sequence_preset`), and a clip in which the ego car never moves is kept
+    only where :func:`scenes.config.still_allowed`; elsewhere it is discarded and rendered again
+    after the lead-in's next draw (``lead_in_draw`` in the attributes), at most
+    :data:`scenes.config.MAX_STILL_REDRAWS` times, the last kept as it is. A redraw costs one more
+    render of the sequence; still clips are about 5% of a drive's (docs/REALISM.md, "Still clips").
+
     Raises:
         ConfigError: ``config`` drops the frames (keep_frames False) without ``events``.
     """
     cfg = RenderConfig.from_dict(config)
     check_keep_frames(cfg, events is not None)
+    balanced = cfg.conditions == "balanced"
+    redraws = 0 if not balanced or still_allowed(town, index) else MAX_STILL_REDRAWS
+    for draw in range(redraws + 1):
+        try:
+            return _render_clip(root=root, town=town, index=index, master_seed=master_seed, cfg=cfg, events=events,
+                                progress=progress, draw=draw, discard_still=draw < redraws)
+        except _StillClip:
+            log.info("%s: the ego car never moves in lead-in draw %d; drawing the lead-in again", sequence_key(town, index), draw)
+            if progress is not None:
+                progress(-cfg.n_frames)
+    raise AssertionError("unreachable: the last draw is kept")
+
+
+def _render_clip(*, root: str, town: int, index: int, master_seed: int, cfg: RenderConfig, events: dict[str, Any] | None,
+                 progress: Progress | None, draw: int, discard_still: bool) -> str:
+    """One try of :func:`render_sequence` with lead-in draw ``draw``; raises _StillClip (nothing left
+    behind) if ``discard_still`` and the ego car never moves in the clip."""
     seed = sequence_seed(master_seed, town, index)
     split = scenes.town_split(town, index)
     camera = cfg.camera()
-    scene = scenes.build_scene(town, seed=seed, camera=camera, split=split)
+    preset = sequence_preset(master_seed, town, index) if cfg.conditions == "balanced" else None
+    scene = scenes.build_scene(town, seed=seed, camera=camera, split=split, preset=preset)
     model = scene.compile()
     model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
     data = mujoco.MjData(model)
     driver = scene.make_driver(model, data, np.random.default_rng(seed))
     driver.reset()
-    for _ in range(cfg.lead_in_steps(seed)):
+    lead_in = cfg.lead_in_steps(seed, draw)
+    for _ in range(lead_in):
         driver.step()
 
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
     fused = None if events is None else _FusedEvents(
         out.parent, events, seed=sequence_seed(master_seed, town, index, stage=STAGE_CONVERT),
         t_end_us=(cfg.n_frames - 1) * cfg.steps_per_frame * cfg.step_us, extra_attrs={"town": town, "sequence": index}, where=str(out))
+    speeds = []
     try:
         with camera_renderer(model, cfg, scene.weather) as renderer:
             attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
-                                   config=cfg, model=model, renderer=renderer, scene=scene)
+                                   config=cfg, model=model, renderer=renderer, scene=scene, lead_in_steps=lead_in, draw=draw)
             # the converter inside the writer's block: on an error its partial file goes before the writer removes its folders
             with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
                               n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors(), frames=cfg.keep_frames) as writer, \
@@ -179,7 +214,9 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
                     if step:
                         driver.step()
                     t_us = step * cfg.step_us
-                    writer.add_vehicle(t_us, driver.vehicle_state())
+                    state = driver.vehicle_state()
+                    speeds.append(state["speed"])
+                    writer.add_vehicle(t_us, state)
                     writer.add_actors(driver.actor_poses())
                     if step % cfg.steps_per_frame:
                         continue
@@ -195,6 +232,8 @@ def render_sequence(*, root: str, town: int, index: int, master_seed: int, confi
                         fused.add(t_us, gray)
                     if progress is not None:
                         progress(1)
+                if discard_still and is_still(np.array(speeds)):
+                    raise _StillClip  # leaves both writers' blocks through their abort paths
         if fused is not None:  # render.zarr is complete and in place: its digest is what the events come from
             fused.close(file_digest(out)["sha256"])
     except BaseException:

@@ -13,6 +13,7 @@ import numpy as np
 from eventsim.errors import FormatError
 from eventsim.formats.render_zarr import has_frames, open_render
 from eventsim.tools.dataset import SequenceRef, find_sequences
+from scenes.config import is_still, stopped
 
 __all__ = ["sequence_info", "dataset_info", "format_info"]
 
@@ -59,6 +60,7 @@ def sequence_info(ref: SequenceRef) -> dict[str, Any]:
         classes.get(i, f"id{i}"): round(int(c) / total, 6) for i, c in enumerate(stats["class_pixels"]) if c
     }
     cam = attrs.get("camera", {})
+    speed = root["vehicle/speed"][:]
     info: dict[str, Any] = {
         "key": ref.key,
         "town": ref.town,
@@ -74,6 +76,9 @@ def sequence_info(ref: SequenceRef) -> dict[str, Any]:
         "label_rate_hz": attrs.get("label_rate_hz"),
         "vehicle_states": root["vehicle/t_us"].shape[0],
         "weather": attrs.get("weather"),
+        # the ego car's stops (scenes.config.stopped); "still": stopped throughout
+        "stopped_fraction": round(float(np.mean(stopped(speed))), 6) if speed.size else None,
+        "still": is_still(speed) if speed.size else None,
         "depth_min_m": stats["depth_min_m"],
         "depth_max_m": stats["depth_max_m"],
         "max_depth_m": max_depth,
@@ -119,9 +124,13 @@ def dataset_info(root: Path, *, stats: bool = False) -> dict[str, Any]:
             unreadable[ref.key] = str(exc)
     splits: dict[str, dict[str, Any]] = {}
     for s in sequences:
-        tot = splits.setdefault(s["split"], {"sequences": 0, "towns": {}, "duration_s": 0.0, "frames": 0, "labels": 0, "events": 0})
+        tot = splits.setdefault(s["split"], {"sequences": 0, "towns": {}, "weather": {}, "still": 0, "duration_s": 0.0, "frames": 0,
+                                             "labels": 0, "events": 0})
         tot["sequences"] += 1
         tot["towns"][s["town"]] = tot["towns"].get(s["town"], 0) + 1
+        preset = _preset(s["weather"])
+        tot["weather"][preset] = tot["weather"].get(preset, 0) + 1
+        tot["still"] += bool(s["still"])
         for k in ("duration_s", "frames", "labels"):
             tot[k] += s[k]
         tot["events"] += s["events"] or 0
@@ -141,6 +150,17 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
     return f"{n:,} events ({rate / 1e6:.3g} Mev/s)"
 
 
+def _preset(weather: Any) -> str:
+    """The preset's name of a ``weather`` attribute (docs/FORMAT.md: an object with ``name``)."""
+    return str(weather.get("name", "unknown")) if isinstance(weather, dict) else "unknown"
+
+
+def _fmt_stops(s: dict[str, Any]) -> str:
+    if s["still"] is None:
+        return "no vehicle data"
+    return "still (the car never moves)" if s["still"] else f"stopped {100 * s['stopped_fraction']:.0f}%"
+
+
 def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
     """The short human summary: one line per split, then one per sequence; then the stats tables, if any."""
     lines = [f"dataset {info['root']}"]
@@ -152,7 +172,8 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         towns = ", ".join(f"town{t:02d}: {n}" for t, n in sorted(tot["towns"].items()))
         lines.append(
             f"{str(split):5s}  {tot['sequences']} sequences ({towns}), {tot['duration_s']:.1f} s, {tot['frames']} frames, "
-            f"{tot['labels']} labels, {_fmt_events(tot['events'], tot['event_rate_hz'])}"
+            f"{tot['labels']} labels, {_fmt_events(tot['events'], tot['event_rate_hz'])}; "
+            f"weather {', '.join(f'{w} {n}' for w, n in sorted(tot['weather'].items()))}; {tot['still']} still"
         )
     for s in info["sequences"]:
         c = s["contrast_threshold_pos"]
@@ -160,7 +181,8 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         dr = "depth n/a" if s["depth_min_m"] is None else f"depth {s['depth_min_m']:.1f}-{s['depth_max_m']:.1f} m"
         top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
         lines.append(
-            f"  {s['key']} [{s['split']}] {s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz"
+            f"  {s['key']} [{s['split']}] {_preset(s['weather'])}, {_fmt_stops(s)}, "
+            f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz"
             f"{'' if s['frames_kept'] else ' (not kept)'}, "
             f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "
             f"(far {100 * s['far_fraction']:.0f}%), {top}"
