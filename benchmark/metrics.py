@@ -17,6 +17,11 @@ median(t) / median(p) over the frame's evaluated pixels (the median scaling of m
 evaluation, e.g. Godard et al.), so it measures the layout and not the overall scale a short
 training may not have settled; SI log does the same for a constant in log depth.
 
+Two more for reading a short training's errors (issue 22): ``scale`` = median(p) / median(t), the
+factor that median scaling divides out (above 1: too far), and abs rel per band of true depth,
+``abs_rel_<lo>-<hi>m`` over :data:`DEPTH_BANDS_M` (a frame with no pixel in a band is left out of
+that band's mean, as for the cutoffs), so a reader sees where in depth the error lies.
+
 Averages are over frames (each frame's metric, then the mean), as the released code does.
 """
 
@@ -26,11 +31,22 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["METRICS", "CUTOFFS_M", "valid_mask", "depth_metrics", "cutoff_mae", "frame_metrics", "MetricAccumulator"]
+__all__ = ["METRICS", "CUTOFFS_M", "DEPTH_BANDS_M", "BAND_NAMES", "valid_mask", "depth_metrics", "cutoff_mae", "frame_metrics", "MetricAccumulator"]
 
 #: the standard set and the median-scaled abs rel, in report order.
-METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "si_log", "delta1", "delta2", "delta3", "mae", "abs_rel_med")
+METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "si_log", "delta1", "delta2", "delta3", "mae", "abs_rel_med", "scale")
 CUTOFFS_M = (10.0, 20.0, 30.0)
+#: edges (m) of the bands of true depth abs rel is also given in; the last band ends at the max depth.
+DEPTH_BANDS_M = (0.0, 5.0, 10.0, 20.0, 40.0, 80.0)
+
+
+def _band_name(i: int) -> str:
+    """The metric name of band ``i`` of :data:`DEPTH_BANDS_M`: ``abs_rel_10-20m``, the last ``abs_rel_80m-max``."""
+    lo = DEPTH_BANDS_M[i]
+    return f"abs_rel_{lo:g}-{DEPTH_BANDS_M[i + 1]:g}m" if i + 1 < len(DEPTH_BANDS_M) else f"abs_rel_{lo:g}m-max"
+
+
+BAND_NAMES = tuple(_band_name(i) for i in range(len(DEPTH_BANDS_M)))
 
 
 def valid_mask(gt_m: np.ndarray, max_depth_m: float) -> np.ndarray:
@@ -68,6 +84,7 @@ def depth_metrics(pred_m: np.ndarray, gt_m: np.ndarray, mask: np.ndarray) -> Opt
         "delta3": float(np.mean(ratio < 1.25**3)),
         "mae": float(np.mean(np.abs(diff))),
         "abs_rel_med": float(np.mean(np.abs(scaled - gt) / gt)),
+        "scale": float(np.median(pred) / np.median(gt)),
     }
 
 
@@ -88,6 +105,12 @@ def frame_metrics(pred_m: np.ndarray, gt_m: np.ndarray, max_depth_m: float, cuto
         value = cutoff_mae(pred_m, gt_m, mask, c)
         if value is not None:
             out[f"mae_{c:g}m"] = value
+    gt = np.asarray(gt_m, np.float64)
+    edges = (*DEPTH_BANDS_M, np.inf)
+    for i, name in enumerate(BAND_NAMES):
+        sel = mask & (gt >= edges[i]) & (gt < edges[i + 1])
+        if sel.any():
+            out[name] = float(np.mean(np.abs(np.asarray(pred_m, np.float64)[sel] - gt[sel]) / gt[sel]))
     return out
 
 
@@ -125,6 +148,6 @@ class MetricAccumulator:
         out: dict[str, float] = {name: total / counts[name] for name, total in sums.items()}
         out["frames"] = max(counts.values(), default=0)
         for name, n in counts.items():
-            if name.startswith("mae_"):
+            if name.startswith("mae_") or name in BAND_NAMES:  # the metrics a frame may lack
                 out[f"frames_{name}"] = n
         return out

@@ -27,13 +27,17 @@ from ramnet.names import MODEL_NAMES, PRECISIONS
 if TYPE_CHECKING:
     from eventsim.render.config import RenderConfig
 
-__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES", "PRECISIONS", "GRAD_BATCH", "TRAIN_FRAME_RATE_HZ"]
+__all__ = ["DataSpec", "Profile", "PROFILES", "get_profile", "MODEL_NAMES", "PRECISIONS", "GRAD_BATCH", "SELECT_ON", "TRAIN_FRAME_RATE_HZ"]
 
 #: frames per second in training samples: a package is K = label rate / 5 Hz voxel grids, then a frame
 TRAIN_FRAME_RATE_HZ = 5.0
 
 #: how the gradient term is reduced over a batch (Profile.grad_batch): "sum" as released, "mean" as the paper's formulas
 GRAD_BATCH: tuple[str, ...] = ("sum", "mean")
+
+#: what checkpoint selection minimises on the validation samples (Profile.select_on): the training loss,
+#: as released, or abs rel at the frame times, the paper's metric (issue 22: it sees the scale the loss barely does)
+SELECT_ON: tuple[str, ...] = ("loss", "abs_rel")
 
 
 @dataclass(frozen=True)
@@ -136,6 +140,7 @@ class Profile:
     # the validation recordings; val_samples of them, evenly spread, are scored at each validation
     val_step: int = 5
     val_samples: int = 64
+    select_on: str = "loss"  # SELECT_ON: the lowest validation loss (released) or validation abs rel
     # --- evaluation (Sec. V)
     eval_frame_rates_hz: tuple[float, ...] = (5.0, 1.0)  # Fig. 4b, Fig. 4c
     warmup_grids: int = 10  # the released test.py skips the first 2 packages (10 grids) of a recording
@@ -168,7 +173,7 @@ class Profile:
             raise ValueError(f"Profile.seeds must be one or more distinct seeds >= 0, got {self.seeds}")
         if self.lr_halve_every is not None and self.lr_halve_every < 1:
             raise ValueError(f"Profile.lr_halve_every must be >= 1 iteration, or None for a constant rate, got {self.lr_halve_every}")
-        for name, allowed in (("grad_batch", GRAD_BATCH), ("precision", PRECISIONS)):
+        for name, allowed in (("grad_batch", GRAD_BATCH), ("precision", PRECISIONS), ("select_on", SELECT_ON)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Profile.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.loader_workers < 0:
@@ -251,6 +256,7 @@ PROFILES: dict[str, Profile] = {
         lr=1e-3,
         lr_halve_every=150,  # half-way, as the released 100 of 201 epochs
         si_lambda=0.5,
+        start_at_mean_depth=True,
         iterations=300,
         step=1,
         checkpoint_every=25,
@@ -260,13 +266,17 @@ PROFILES: dict[str, Profile] = {
         # so two per 8 s recording, spread over it, select as all would
         val_step=9,
         val_samples=10,
+        # measured (README, Training schedule): at this length the overall scale swings from checkpoint to
+        # checkpoint (median depth ratio 0.5-3) while the layout holds; the loss barely sees it, abs rel does
+        select_on="abs_rel",
         threads=1,
         train_workers=2,
         notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders at 250 Hz with 64x128 crops, "
               "4 s training clips, 8 s validation and test recordings, batch 2, lr 1e-3 for the short schedule, halved after 150 of "
               "300 iterations, two seeds, two trainings at once with one thread each, overlapping training samples (step 1 "
               "package), validation samples every 9 packages, SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 "
-              "leaves the absolute scale untrained at this length).",
+              "leaves the absolute scale untrained at this length), the prediction started at the training labels' mean depth and "
+              "the checkpoint selected on validation abs rel (the overall scale swings from checkpoint to checkpoint at this length).",
     ),
     "smoke": Profile(
         name="smoke",

@@ -36,7 +36,7 @@ from scenes.config import PRESET_FAMILIES, STOPPED_M_S
 from benchmark.claims import CLAIM_METRICS, LABELS, check_claims
 from benchmark.errors import write_atomic
 from benchmark.evaluate import MOTIONS
-from benchmark.metrics import CUTOFFS_M, METRICS
+from benchmark.metrics import BAND_NAMES, CUTOFFS_M, METRICS
 
 __all__ = ["PAPER", "LABELS", "write_report", "balance", "RESULTS_NAME", "RESULTS_FORMAT"]
 
@@ -95,8 +95,8 @@ def _json_ready(obj: Any) -> Any:
 def _csv_text(ev: dict[str, Any]) -> str:
     """``per_frame.csv``: one row per seed, frame rate, model and frame index; with several seeds the
     means over seeds first (seed ``mean``), then each seed's own rows."""
-    cutoffs = [f"mae_{c:g}m" for c in CUTOFFS_M]
-    cols = ["seed", "frame_rate_hz", "model", "frame_index", "frames", *METRICS, *cutoffs, *[f"frames_{c}" for c in cutoffs]]
+    partial = [*(f"mae_{c:g}m" for c in CUTOFFS_M), *BAND_NAMES]  # metrics a frame may lack, with their frame counts
+    cols = ["seed", "frame_rate_hz", "model", "frame_index", "frames", *METRICS, *partial, *[f"frames_{c}" for c in partial]]
     tables = [(s, e["per_index"]) for s, e in ev["per_seed"].items()]
     if len(tables) > 1:
         tables.insert(0, ("mean", ev["per_index"]))
@@ -343,7 +343,8 @@ def _markdown(results: dict[str, Any]) -> str:
     rows = [(LABELS[mo], ev["per_index"][rate0].get(mo, {}).get(0, {})) for mo in models] + [(LABELS["constant"], const.get(rate0, {}))]
     for label, vals in rows:
         L.append(f"| {label} | " + " | ".join(_fmt(vals.get(k)) for k in METRICS) + " |")
-    L.append("\nabs rel, sq rel, RMSE (m), RMSE log, SI log (100 sqrt(var of log ratio)), delta < 1.25^k (fraction), mean absolute error (m).\n")
+    L.append("\nabs rel, sq rel, RMSE (m), RMSE log, SI log (100 sqrt(var of log ratio)), delta < 1.25^k (fraction), mean absolute error (m), "
+             "median-scaled abs rel (the layout), scale = median(prediction) / median(truth) per frame (above 1: too far).\n")
     L.append(f"## Mean absolute depth error (m) at cutoffs, frame index 0, images at {rate0:g} Hz (layout of the paper's Tab. III)\n")
     L.append("| cutoff | " + " | ".join(LABELS[mo] for mo in models) + " | constant |")
     L.append("|---|" + "---:|" * (len(models) + 1))
@@ -353,6 +354,15 @@ def _markdown(results: dict[str, Any]) -> str:
         n = max((ev["per_index"][rate0].get(mo, {}).get(0, {}).get(f"frames_{key}", 0) for mo in models), default=0)
         L.append(f"| {c:g} m ({n} frames) | " + " | ".join(_fmt(v, 2) for v in vals) + " |")
     L.append("\nThe paper reports cutoff errors only for MVSEC (real data), not comparable here. A frame with no pixel under the cutoff is left out.\n")
+    L.append(f"## abs rel by band of true depth, frame index 0, images at {rate0:g} Hz\n")
+    L.append("| true depth | " + " | ".join(LABELS[mo] for mo in models) + " | constant |")
+    L.append("|---|" + "---:|" * (len(models) + 1))
+    for key in BAND_NAMES:
+        vals = [ev["per_index"][rate0].get(mo, {}).get(0, {}).get(key) for mo in models] + [const.get(rate0, {}).get(key)]
+        n = max((ev["per_index"][rate0].get(mo, {}).get(0, {}).get(f"frames_{key}", 0) for mo in models), default=0)
+        band = key.removeprefix("abs_rel_").replace("m-max", " m to the max depth").replace("m", " m")
+        L.append(f"| {band} ({n} frames) | " + " | ".join(_fmt(v) for v in vals) + " |")
+    L.append("\nEach frame's abs rel over its pixels in the band, averaged over the frames with any.\n")
     L.append("## Timing (Sec. V-D): ms per update, including the decode after it\n")
     dev = results["config"]["device"]
     L.append(f"Measured during evaluation: batch 1, full {prof['data']['width']}x{prof['data']['height']} frames, {dev}, {results['config']['threads']} thread(s), base {prof['base_channels']}. "
@@ -363,13 +373,15 @@ def _markdown(results: dict[str, Any]) -> str:
         paper = PAPER["timing_ms_gpu"] if mo == "ramnet" else {}
         L.append(f"| {LABELS[mo]} | {_fmt(t.get('voxel'), 2)} | {_fmt(t.get('image'), 2)} | {_fmt(paper.get('voxel'), 2)} | {_fmt(paper.get('image'), 2)} |")
     L.append("\n## Training\n")
-    L.append("| model | seed | parameters | iterations | best iteration (val loss) | s / iteration | samples (train / val) |\n"
+    L.append("| model | seed | parameters | iterations | best iteration (its validation score) | s / iteration | samples (train / val) |\n"
              "|---|---:|---:|---:|---:|---:|---:|")
     for mo in models:
         for seed, t in results["training"].get(mo, {}).items():
             L.append(f"| {LABELS[mo]} | {seed} | {t.get('parameters', 0):,} | {t.get('iterations')} | {t.get('best_iteration')} "
-                     f"({_fmt(t.get('best_val_loss'), 4)}) | {_fmt(t.get('seconds_per_iteration'), 2)} | {t.get('train_samples')} / {t.get('val_samples')} |")
-    L.append("\nSelection: the checkpoint with the lowest loss on the town-5 validation area; scored on the town-5 test area.\n")
+                     f"({_fmt(t.get('best_val', t.get('best_val_loss')), 4)}) | {_fmt(t.get('seconds_per_iteration'), 2)} | {t.get('train_samples')} / {t.get('val_samples')} |")
+    selection = "abs rel" if prof.get("select_on") == "abs_rel" else "loss"
+    L.append(f"\nSelection: the checkpoint with the lowest {selection} on the town-5 validation area (the value in brackets); "
+             "scored on the town-5 test area.\n")
     L.append("Figures: fig4b.png, fig4c.png (abs rel per frame index), qualitative.png (events, frame, ground truth, predictions).\n")
     return "\n".join(L) + "\n"
 

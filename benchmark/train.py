@@ -11,7 +11,9 @@ paper says (the released code sums them with weights 1, 1: with Adam the two dif
 epsilon). Adam, one step per batch, the learning rate halved every ``lr_halve_every`` iterations
 (the released config: every 100 of 201 epochs). Selection: the checkpoint with the lowest
 validation loss (``val_samples`` samples every ``val_step`` packages of the validation area of town
-5, full frames, no flip), evaluated every ``val_every`` iterations and at the end.
+5, full frames, no flip), evaluated every ``val_every`` iterations and at the end; or, with
+``Profile.select_on`` "abs_rel" (the quick profile), the lowest abs rel on the same samples at their
+frame times: the loss is nearly blind to the overall scale that abs rel measures (README, "Training schedule").
 
 Execution (:mod:`ramnet.execution`, ``Profile.precision``, ``channels_last``, ``loader_workers``):
 device "auto" is CUDA where torch sees one; bf16 autocast and channels-last change how, not what, is
@@ -57,6 +59,7 @@ from ramnet.registry import model_name
 from ramnet.representations import DepthEncoding
 
 from benchmark.errors import DatasetError, RunFolderError, write_atomic, writing
+from benchmark.metrics import depth_metrics, valid_mask
 from benchmark.profiles import Profile, get_profile
 
 __all__ = ["train_model", "train_task", "train_step", "training_samples", "training_batch", "training_loader", "model_dir",
@@ -111,6 +114,12 @@ def _loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], si_lambda: flo
     (``Profile.grad_weight_per_image``); the forward pass in ``precision``, the loss in float32."""
     with autocast(batch["depth"].device, precision):
         predictions = run_model(model, batch)
+    return _predictions_loss(model, predictions, batch, si_lambda, grad_weight)
+
+
+def _predictions_loss(model: torch.nn.Module, predictions: torch.Tensor, batch: dict[str, torch.Tensor], si_lambda: float,
+                      grad_weight: float) -> torch.Tensor:
+    """The loss of ``model``'s ``predictions`` on ``batch`` (:func:`_loss` after the forward pass)."""
     steps = model.num_supervised_steps
     loss = ramnet.sequence_loss(predictions.float(), batch["depth"], batch["valid"], num_supervised_steps=steps,
                                 grad_weight=grad_weight, n_lambda=si_lambda)
@@ -329,16 +338,32 @@ def validation_indices(n: int, count: int) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, n - 1, min(count, n))})
 
 
+def _frame_abs_rel(predictions: torch.Tensor, batch: dict[str, torch.Tensor], encoding: DepthEncoding) -> float:
+    """abs rel of a sample of one at its frame times: each package's last prediction (RAM Net's after the
+    frame) against the label, in metres, on the pixels below the max depth, averaged over the frames."""
+    pred_m = encoding.decode(predictions[0, :, -1, 0].float().cpu()).numpy()
+    gt_m = encoding.decode(batch["depth"][0, :, 0].float().cpu()).numpy()  # the sky decodes to exactly Dmax
+    frames = [depth_metrics(p, t, valid_mask(t, encoding.max_depth_m)) for p, t in zip(pred_m, gt_m)]
+    return float(np.mean([f["abs_rel"] for f in frames if f is not None]))
+
+
 @torch.no_grad()
-def validation_losses(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], profile: Profile,
-                      device: torch.device) -> list[float]:
-    """The loss of each validation sample ``indices`` (full frames, no flip), in eval mode: the training
-    loss of a batch of one, the gradient term weighted per image as in training."""
+def validation_scores(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], profile: Profile,
+                      device: torch.device) -> dict[str, list[float]]:
+    """Each validation sample ``indices`` (full frames, no flip) scored in eval mode: ``loss``, the training
+    loss of a batch of one (the gradient term weighted per image as in training), and ``abs_rel`` at its
+    frame times (:func:`_frame_abs_rel`)."""
     model.eval()
     batches = _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device)
-    losses = [float(_profile_loss(model, _to(batch, device), profile)) for batch in batches]
+    scores: dict[str, list[float]] = {"loss": [], "abs_rel": []}
+    for batch in batches:
+        batch = _to(batch, device)
+        with autocast(device, profile.precision):
+            predictions = run_model(model, batch)
+        scores["loss"].append(float(_predictions_loss(model, predictions, batch, profile.si_lambda, profile.grad_weight_per_image)))
+        scores["abs_rel"].append(_frame_abs_rel(predictions, batch, ds.depth_encoding))
     model.train()
-    return losses
+    return scores
 
 
 @dataclass
@@ -464,14 +489,18 @@ def _save_last(job: _Job, standing: _Standing) -> None:
                  "best_iteration": standing.best_iteration, "seconds": standing.seconds}, job.out / LAST_NAME)
 
 
-def _validate(job: _Job, standing: _Standing) -> float:
-    """Validation loss now; a new lowest one becomes the selection and is written to ``best.pt``."""
+def _validate(job: _Job, standing: _Standing) -> dict[str, float]:
+    """Validation loss and abs rel now (their means over the samples); a new lowest of the profile's
+    ``select_on`` becomes the selection and is written to ``best.pt``."""
     step = standing.iteration
-    val = float(np.mean(validation_losses(job.model, job.val_ds, job.val_indices, job.profile, job.device)))
+    scores = {name: float(np.mean(v)) for name, v in validation_scores(job.model, job.val_ds, job.val_indices, job.profile,
+                                                                        job.device).items()}
+    val = scores[job.profile.select_on]
     if val < standing.best_val:
         standing.best_val, standing.best_iteration = val, step
-        _save_ramnet(job.model, job.out / BEST_NAME, {"iteration": step, "val_loss": val, "seed": job.seed})
-    return val
+        _save_ramnet(job.model, job.out / BEST_NAME, {"iteration": step, "val_loss": scores["loss"], "val_abs_rel": scores["abs_rel"],
+                                                      "seed": job.seed})
+    return scores
 
 
 def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional[int], show: bool,
@@ -506,9 +535,11 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
             if writer is not None:
                 writer.add_scalar("loss/train", loss_value, step)
             if step % profile.val_every == 0 or step == profile.iterations:
-                record["val_loss"] = _validate(job, standing)
+                scores = _validate(job, standing)
+                record.update(val_loss=scores["loss"], val_abs_rel=scores["abs_rel"])
                 if writer is not None:
-                    writer.add_scalar("loss/val", record["val_loss"], step)
+                    writer.add_scalar("loss/val", scores["loss"], step)
+                    writer.add_scalar("abs_rel/val", scores["abs_rel"], step)
             with writing(history_path):
                 history.write(json.dumps(record) + "\n")
                 history.flush()
@@ -535,7 +566,8 @@ def _summary(job: _Job, standing: _Standing) -> dict[str, Any]:
         "iterations": iterations,
         "seed": job.seed,
         "best_iteration": standing.best_iteration,
-        "best_val_loss": standing.best_val,
+        "select_on": job.profile.select_on,
+        "best_val": standing.best_val,  # the lowest validation select_on
         "train_seconds": standing.seconds,
         "seconds_per_iteration": standing.seconds / max(iterations, 1),
         "parameters": sum(p.numel() for p in job.model.parameters()),

@@ -12,9 +12,10 @@ run: tests/test_benchmark_train.py). At each stop the weights are streamed over 
 recordings as the test recordings are in the report (:func:`benchmark.evaluate.evaluate`, frames at
 5 Hz), never over the test ones: issue 22 chooses the recipe on validation data alone. Each line of
 ``--out`` (JSON) holds the iteration, the mean training loss since the previous line, the selection's
-validation loss, and at frame index 0 abs rel, SI log, median-scaled abs rel (layout), their ratio
-(scale: abs rel over median-scaled abs rel) and delta < 1.25, for the model and the constant
-prediction, pooled and per weather preset and motion where the evaluation gives them. A PNG of the
+validation loss, and at frame index 0 abs rel, SI log, median-scaled abs rel (the layout), the scale
+(median prediction over median truth), delta < 1.25 and abs rel per band of true depth, for the
+model and the constant prediction, pooled and per weather preset and motion (the evaluation's
+``conditions``). A PNG of the
 curves is written beside ``--out``.
 """
 
@@ -26,13 +27,14 @@ from pathlib import Path
 import torch
 
 from benchmark.evaluate import evaluate, mean_log_depth
+from benchmark.metrics import BAND_NAMES
 from benchmark.profiles import get_profile
 from benchmark.train import LAST_NAME, model_dir, train_model
 from eventsim.formats.manifest import load_manifest
 from ramnet.checkpoint import load_state
 from ramnet.datasets import sequence_keys
 
-METRICS = ("abs_rel", "si_log", "abs_rel_med", "delta1")
+METRICS = ("abs_rel", "si_log", "abs_rel_med", "scale", "delta1")
 RATE_HZ = 5.0
 
 
@@ -46,11 +48,7 @@ def _setting(text: str) -> tuple[str, object]:
 
 
 def _scores(cell: dict) -> dict:
-    out = {m: cell.get(m) for m in METRICS}
-    if cell.get("abs_rel") is not None and cell.get("abs_rel_med"):
-        out["scale"] = cell["abs_rel"] / cell["abs_rel_med"]
-    out["frames"] = cell.get("frames")
-    return out
+    return {m: cell.get(m) for m in (*METRICS, *BAND_NAMES, "frames")}
 
 
 def _validation_scores(model: torch.nn.Module, name: str, data: Path, keys: list[str], profile, constant_m: float,
@@ -59,9 +57,7 @@ def _validation_scores(model: torch.nn.Module, name: str, data: Path, keys: list
     ev = evaluate({name: model}, data, keys, frame_rates_hz=(RATE_HZ,), warmup_grids=profile.warmup_grids,
                   constant_depth_m=constant_m, max_depth_m=max_depth_m, progress=False)
     out = {"model": _scores(ev["per_index"][RATE_HZ][name][0]), "constant": _scores(ev["constant"][RATE_HZ])}
-    conditions = ev.get("conditions", {}).get(RATE_HZ)
-    if conditions:
-        out["conditions"] = conditions
+    out["conditions"] = {"model": ev["conditions"][RATE_HZ][name], "constant": ev["constant_conditions"][RATE_HZ]}
     return out
 
 
@@ -74,7 +70,7 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
     its = [r["iteration"] for r in rows]
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
     for ax, key, label in zip(axes, ("val_loss", "abs_rel", "si_log", "scale"),
-                              ("validation loss", "abs rel (index 0)", "SI log (index 0)", "abs rel / median-scaled abs rel")):
+                              ("validation loss", "abs rel (index 0)", "SI log (index 0)", "scale: median(prediction) / median(truth)")):
         if key == "val_loss":
             ax.plot(its, [r["train_loss"] for r in rows], label="training (mean since last)")
             ax.plot(its, [r["val_loss"] for r in rows], label="validation")
@@ -129,7 +125,7 @@ def main() -> None:
             fh.write(json.dumps(row) + "\n")
         print(f"{a.model} it {stop}: val loss {row['val_loss']:.4f} abs rel {row['val']['model']['abs_rel']:.3f} "
               f"(constant {row['val']['constant']['abs_rel']:.3f}) SI log {row['val']['model']['si_log']:.1f} "
-              f"scale {row['val']['model'].get('scale', float('nan')):.2f}  [{train_s:.0f} + {row['eval_s']:.0f} s]", flush=True)
+              f"scale {row['val']['model']['scale']:.2f}  [{train_s:.0f} + {row['eval_s']:.0f} s]", flush=True)
     _figure(rows, a.out.with_suffix(".png"), f"{a.model} seed {a.seed}, {a.profile} profile, {dict(a.set) or 'as the profile'}")
 
 

@@ -38,6 +38,7 @@ def test_standard_set_hand_computed():
     assert m["mae"] == pytest.approx(0.5)
     # median scaling: median gt 2.5, median pred 3 -> pred x 5/6 = 5/3, 10/3 -> |.| / t = 2/3, 1/6
     assert m["abs_rel_med"] == pytest.approx((2 / 3 + 1 / 6) / 2)
+    assert m["scale"] == pytest.approx(3.0 / 2.5)  # the factor the median scaling divides out
 
 
 def test_median_scaled_abs_rel_is_blind_to_scale_alone():
@@ -65,6 +66,24 @@ def test_cutoffs_and_empty_cutoff():
     assert cutoff_mae(pred, gt, mask, 0.5) is None  # no pixel under the cutoff: left out, not NaN
     m = frame_metrics(pred, gt, MAX, (0.5, 3.0))
     assert "mae_0.5m" not in m and m["mae_3m"] == pytest.approx(1.0)
+
+
+def test_depth_bands_hand_computed():
+    # true depths 1, 4 (band 0-5), 7 (5-10), 30 (20-40), 200 (80-max), sky; predictions off by known factors
+    gt = np.array([[1.0, 4.0, 7.0, 30.0, 200.0, MAX]])
+    pred = np.array([[2.0, 3.0, 7.0, 45.0, 100.0, 5.0]])
+    m = frame_metrics(pred, gt, MAX)
+    assert m["abs_rel_0-5m"] == pytest.approx((1.0 + 0.25) / 2)
+    assert m["abs_rel_5-10m"] == pytest.approx(0.0)
+    assert m["abs_rel_20-40m"] == pytest.approx(0.5)
+    assert m["abs_rel_80m-max"] == pytest.approx(0.5)
+    assert "abs_rel_10-20m" not in m and "abs_rel_40-80m" not in m  # no pixel there: left out, as a cutoff
+    acc = MetricAccumulator()
+    acc.add(("x",), m)
+    acc.add(("x",), frame_metrics(np.array([[15.0]]), np.array([[10.0]]), MAX))
+    mean = acc.mean(("x",))
+    assert mean["abs_rel_10-20m"] == pytest.approx(0.5) and mean["frames_abs_rel_10-20m"] == 1
+    assert mean["abs_rel_0-5m"] == pytest.approx(0.625) and mean["frames"] == 2
 
 
 def test_all_sky_frame_gives_no_metric():

@@ -174,7 +174,7 @@ def test_paper_profile_trains_end_to_end_at_tiny_size(tiny_data, tmp_path):
     model, _, extra = load_checkpoint(model_dir(tmp_path, "ramnet", 0) / "best.pt")
     assert extra["iteration"] == 1 and model.build_options["base_channels"] == 32
     history = [json.loads(line) for line in (model_dir(tmp_path, "ramnet", 0) / "history.jsonl").read_text().splitlines()]
-    assert len(history) == 1 and history[0]["lr"] == paper.lr and history[0]["val_loss"] == done["best_val_loss"]
+    assert len(history) == 1 and history[0]["lr"] == paper.lr and history[0]["val_loss"] == done["best_val"] and done["select_on"] == "loss"
 
 
 # --- where an untrained net's predictions start (Profile.start_at_mean_depth)
@@ -210,3 +210,32 @@ def test_start_at_sets_every_models_untrained_prediction(name):
     assert torch.allclose(predictions, torch.tensor(0.3), atol=1e-6)
     with pytest.raises(ValueError, match="in \\(0, 1\\)"):
         model.decoder.start_at(1.0)
+
+
+# --- checkpoint selection on validation abs rel (Profile.select_on)
+
+def test_frame_abs_rel_is_the_paper_metric_at_each_package_end():
+    """Two packages of two steps; only each package's last step counts, in metres, sky left out."""
+    from benchmark.train import _frame_abs_rel
+
+    enc = ramnet.DepthEncoding()
+    truth = torch.tensor([[10.0, 20.0], [40.0, 1000.0]])  # one sky pixel (Dmax)
+    target = enc.encode(truth)
+    wrong = enc.encode(truth * 3)  # at the first step of each package: ignored
+    preds = torch.stack([torch.stack([wrong, enc.encode(truth * 1.5)]), torch.stack([wrong, enc.encode(truth * 0.5)])])
+    batch = {"depth": torch.stack([target, target])[None, :, None]}  # (1, L, 1, H, W)
+    got = _frame_abs_rel(preds[None, :, :, None], batch, enc)
+    assert got == pytest.approx((0.5 + 0.5) / 2, rel=1e-5)  # |1.5 t - t| / t and |0.5 t - t| / t on the three ground pixels
+
+
+def test_selection_on_abs_rel_picks_the_lowest_validation_abs_rel(tiny_data, tmp_path):
+    from benchmark.train import model_dir, train_model
+    from ramnet.checkpoint import load_checkpoint
+
+    done = train_model("i", _small(iterations=6, val_every=1, checkpoint_every=3, select_on="abs_rel"), tiny_data, tmp_path, seed=1,
+                       progress=False)
+    history = [json.loads(line) for line in (model_dir(tmp_path, "i", 1) / "history.jsonl").read_text().splitlines()]
+    best = min(history, key=lambda r: r["val_abs_rel"])
+    assert done["select_on"] == "abs_rel" and done["best_iteration"] == best["iteration"] and done["best_val"] == best["val_abs_rel"]
+    assert load_checkpoint(model_dir(tmp_path, "i", 1) / "best.pt")[2]["iteration"] == best["iteration"]
+    assert len({r["val_abs_rel"] for r in history}) > 1  # the score moves, so the test can tell
