@@ -4,6 +4,7 @@ scored on the validation recordings along the way (docs/benchmark/diagnosis.md).
 Usage:
     .venv/bin/python perf/learning_curves.py --data benchmark-data/quick --model i --iterations 1200 --every 100 --out curves/i.jsonl
     .venv/bin/python perf/learning_curves.py ... --set start_at_mean_depth=true --set si_lambda=0.25 --set lr_halve_every=600
+    .venv/bin/python perf/learning_curves.py --summary curves/*.jsonl     # the table of docs/benchmark/diagnosis.md
 
 The model trains exactly as ``benchmark run`` trains it (:func:`benchmark.train.train_model`, the
 profile's settings with ``--set`` overrides and ``--iterations``), stopped every ``--every``
@@ -17,6 +18,12 @@ validation loss, and at frame index 0 abs rel, SI log, median-scaled abs rel (th
 model and the constant prediction, pooled and per weather preset and motion (the evaluation's
 ``conditions``). A PNG of the
 curves is written beside ``--out``.
+
+``--summary`` reads such files and prints, per run, abs rel and the scale at every checkpoint and
+what each selection rule would have chosen, scored **leave one validation recording out**: the
+checkpoint is chosen on the other recordings (by the lowest validation loss, which the loss of every
+recording's samples gives alike, or by their abs rel) and scored on the one left out, for each in
+turn; the mean over recordings says how well a rule's choice carries to recordings it did not see.
 """
 
 import argparse
@@ -70,7 +77,7 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
     its = [r["iteration"] for r in rows]
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.6))
     for ax, key, label in zip(axes, ("val_loss", "abs_rel", "si_log", "scale"),
-                              ("validation loss", "abs rel (index 0)", "SI log (index 0)", "scale: median(prediction) / median(truth)")):
+                              ("loss", "abs rel (index 0)", "SI log (index 0)", "scale: median(prediction) / median(truth)")):
         if key == "val_loss":
             ax.plot(its, [r["train_loss"] for r in rows], label="training (mean since last)")
             ax.plot(its, [r["val_loss"] for r in rows], label="validation")
@@ -85,9 +92,38 @@ def _figure(rows: list[dict], path: Path, title: str) -> None:
     fig.savefig(path, dpi=90)
 
 
+def _per_recording(row: dict) -> dict[str, tuple[float, int]]:
+    """{preset: (abs rel, frames)} of a checkpoint's validation scores: one recording per preset in a designed split."""
+    return {k: (v["abs_rel"], v["frames"]) for k, v in row["val"]["conditions"]["model"]["weather"].items()}
+
+
+def _pooled(row: dict, keep: list[str]) -> float:
+    cells = _per_recording(row)
+    return sum(cells[k][0] * cells[k][1] for k in keep) / sum(cells[k][1] for k in keep)
+
+
+def summary(paths: list[Path]) -> str:
+    """The markdown table of ``--summary`` (module docstring)."""
+    lines = ["| run | settings | abs rel at each checkpoint (scale) | constant | chosen on loss, left-out recording | "
+             "chosen on abs rel, left-out recording |", "|---|---|---|--:|--:|--:|"]
+    for path in paths:
+        rows = [json.loads(line) for line in path.read_text().splitlines()]
+        presets = list(_per_recording(rows[0]))
+        on_loss, on_abs_rel = [], []
+        for held in presets:
+            others = [p for p in presets if p != held]
+            on_loss.append(_pooled(min(rows, key=lambda r: r["val_loss"]), [held]))
+            on_abs_rel.append(_pooled(min(rows, key=lambda r: _pooled(r, others)), [held]))
+        curve = ", ".join(f"{r['val']['model']['abs_rel']:.2f} ({r['val']['model']['scale']:.2f})" for r in rows)
+        lines.append(f"| {path.stem} | {rows[0]['settings'] or 'the profile'} | {curve} | {rows[0]['val']['constant']['abs_rel']:.3f} | "
+                     f"{sum(on_loss) / len(on_loss):.3f} | {sum(on_abs_rel) / len(on_abs_rel):.3f} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--data", type=Path, required=True, help="a dataset with train and val splits (the profile's)")
+    p.add_argument("--summary", type=Path, nargs="+", help="print the table of these runs' files, and train nothing")
+    p.add_argument("--data", type=Path, help="a dataset with train and val splits (the profile's)")
     p.add_argument("--profile", default="quick")
     p.add_argument("--model", default="i")
     p.add_argument("--seed", type=int, default=0)
@@ -95,8 +131,13 @@ def main() -> None:
     p.add_argument("--every", type=int, default=100)
     p.add_argument("--set", type=_setting, action="append", default=[], metavar="NAME=VALUE", help="a profile setting")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--out", type=Path, required=True, help="JSON lines; the run's folder is --out without its suffix")
+    p.add_argument("--out", type=Path, help="JSON lines; the run's folder is --out without its suffix")
     a = p.parse_args()
+    if a.summary:
+        print(summary(a.summary))
+        return
+    if a.data is None or a.out is None:
+        p.error("--data and --out are needed to train (or --summary FILES)")
     torch.set_num_threads(a.threads)
     profile = get_profile(a.profile).with_overrides(iterations=a.iterations, checkpoint_every=a.every, val_every=a.every,
                                                     threads=a.threads, **dict(a.set))
