@@ -56,7 +56,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from eventsim.errors import FormatError
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
+from eventsim.formats.render_zarr import RENDER_NAME, open_render, weather_preset
 from ramnet.baselines import FeedForwardUNet, RecurrentUNet, RecurrentUNetState
 from ramnet.datasets import StreamDataset, check_depth
 from ramnet.execution import autocast, place_model
@@ -116,12 +116,12 @@ def recording_conditions(path: Path) -> tuple[str, np.ndarray]:
         FormatError: the render names no weather preset, or a label has no vehicle state.
     """
     group = open_render(path)
-    preset = (group.attrs.get("weather") or {}).get("name")
-    if not preset:
+    preset = weather_preset(group.attrs)
+    if preset is None:
         raise FormatError(f"{path}: no weather preset (attribute weather.name, docs/FORMAT.md); render it again with `eventsim render`")
-    stopped = label_stopped(np.asarray(group["label_t_us"][:], np.int64), np.asarray(group["vehicle/t_us"][:], np.int64),
-                            group["vehicle/speed"][:], path)
-    return str(preset), stopped
+    at_labels = label_stopped(np.asarray(group["label_t_us"][:], np.int64), np.asarray(group["vehicle/t_us"][:], np.int64),
+                              group["vehicle/speed"][:], path)
+    return preset, at_labels
 
 
 def mean_log_depth(root: Path, keys: list[str], max_depth_m: float, *, label_stride: int = 5) -> float:
@@ -345,9 +345,9 @@ def evaluate(
                 k = grids_per_frame.setdefault(rate, ds.k)
                 label_t_us = ds.sequence.label_t_us
                 window_grids = int(round(ds.sequence.label_rate_hz / TRAIN_FRAME_RATE_HZ))
-                stopped = recordings[key][1]
+                stopped_at = recordings[key][1]
                 # the block of the frame a prediction counts from, the motion at the label it is compared with (grid j's)
-                unit = lambda frame_grid, j: (key, unit_block(frame_grid, k, rate, block_s), MOTIONS[int(stopped[j])])  # noqa: E731
+                unit = lambda frame_grid, j: (key, unit_block(frame_grid, k, rate, block_s), MOTIONS[int(stopped_at[j])])  # noqa: E731
                 for runner in runners:
                     runner.reset()
                 for i in range(len(ds)):

@@ -35,7 +35,7 @@ import numpy as np
 
 import scenes
 from eventsim.render.config import RenderConfig
-from scenes.config import STOPPED_M_S
+from scenes.config import STOPPED_M_S, is_still
 from eventsim.seeds import sequence_seed
 
 # --- figures
@@ -91,7 +91,7 @@ def _stops(speed: np.ndarray) -> int:
 def _clip_figures(s: np.ndarray) -> dict:
     speed, yaw, pitch, roll = s.T
     return {"yaw": np.abs(yaw).max() > YAW_RATE_DEG_S, "stop_start": speed.min() < STOP_M_S and speed.max() > MOVING_M_S,
-            "still": speed.max() < STOP_M_S,
+            "still": is_still(speed),
             "pitch_range": np.ptp(pitch), "roll_range": np.ptp(roll),
             "speed_hist": np.histogram(speed, bins=SPEED_BINS)[0]}
 
@@ -102,7 +102,7 @@ def _still_windows(speed: np.ndarray, window_s: float, dt: float) -> tuple[int, 
     if len(speed) < n:
         return 0, 0
     starts = range(0, len(speed) - n + 1, stride)
-    return sum(bool(speed[i:i + n].max() < STOP_M_S) for i in starts), len(starts)
+    return sum(is_still(speed[i:i + n]) for i in starts), len(starts)
 
 
 def _drive_figures(s: np.ndarray) -> dict:

@@ -12,6 +12,7 @@ import shutil
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,7 @@ __all__ = [
     "ACTOR_KINDS",
     "render_schema",
     "has_frames",
+    "weather_preset",
     "gray_of_rgb",
     "label_gray",
     "invalid_depth",
@@ -154,6 +156,13 @@ def has_frames(root: zarr.Group) -> bool:
     Trusts the attribute: :func:`open_render` has checked that the array is there exactly when it says so.
     """
     return root.attrs.get("format") != RENDER_FORMAT or root.attrs.get("frames") is not False
+
+
+def weather_preset(attrs: Mapping[str, Any]) -> str | None:
+    """The weather preset's name in a render's attributes (``weather.name``); None where they name none."""
+    weather = attrs.get("weather")
+    name = weather.get("name") if isinstance(weather, dict) else None
+    return str(name) if name else None
 
 
 def gray_of_rgb(rgb: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from eventsim.errors import USER_ERRORS, ConfigError, FormatError, SequenceErrors, check_number
 from eventsim.formats.checks import check_writable
 from eventsim.formats.manifest import load_manifest, record_file, record_unlisted, save_manifest, sequence_key
-from eventsim.formats.render_zarr import RENDER_NAME, open_render
+from eventsim.formats.render_zarr import RENDER_NAME, open_render, weather_preset
 from eventsim.parallel import run_tasks
 from eventsim.render.config import RenderConfig, check_keep_frames, recorded_render_config
 from eventsim.seeds import check_master_seed
@@ -65,7 +65,7 @@ def _render_entry(root: Path, key: str) -> dict[str, Any]:
     group = open_render(root / key / RENDER_NAME)
     attrs = group.attrs
     return {"town": attrs["town"], "index": attrs["sequence"], "split": attrs["split"], "seed": attrs["seed"],
-            "master_seed": attrs["master_seed"], "render_config": attrs["config"], "weather": attrs["weather"]["name"],
+            "master_seed": attrs["master_seed"], "render_config": attrs["config"], "weather": weather_preset(attrs),
             "still": is_still(group["vehicle/speed"][:])}
 
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from eventsim.errors import FormatError
-from eventsim.formats.render_zarr import has_frames, open_render
+from eventsim.formats.render_zarr import has_frames, open_render, weather_preset
 from eventsim.tools.dataset import SequenceRef, find_sequences
 from scenes.config import is_still, stopped
 
@@ -76,6 +76,7 @@ def sequence_info(ref: SequenceRef) -> dict[str, Any]:
         "label_rate_hz": attrs.get("label_rate_hz"),
         "vehicle_states": root["vehicle/t_us"].shape[0],
         "weather": attrs.get("weather"),
+        "preset": weather_preset(attrs),
         # the ego car's stops (scenes.config.stopped); "still": stopped throughout
         "stopped_fraction": round(float(np.mean(stopped(speed))), 6) if speed.size else None,
         "still": is_still(speed) if speed.size else None,
@@ -128,7 +129,7 @@ def dataset_info(root: Path, *, stats: bool = False) -> dict[str, Any]:
                                              "labels": 0, "events": 0})
         tot["sequences"] += 1
         tot["towns"][s["town"]] = tot["towns"].get(s["town"], 0) + 1
-        preset = _preset(s["weather"])
+        preset = s["preset"] or "unknown"
         tot["weather"][preset] = tot["weather"].get(preset, 0) + 1
         tot["still"] += bool(s["still"])
         for k in ("duration_s", "frames", "labels"):
@@ -148,11 +149,6 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
     if n is None:
         return "no events"
     return f"{n:,} events ({rate / 1e6:.3g} Mev/s)"
-
-
-def _preset(weather: Any) -> str:
-    """The preset's name of a ``weather`` attribute (docs/FORMAT.md: an object with ``name``)."""
-    return str(weather.get("name", "unknown")) if isinstance(weather, dict) else "unknown"
 
 
 def _fmt_stops(s: dict[str, Any]) -> str:
@@ -181,7 +177,7 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         dr = "depth n/a" if s["depth_min_m"] is None else f"depth {s['depth_min_m']:.1f}-{s['depth_max_m']:.1f} m"
         top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
         lines.append(
-            f"  {s['key']} [{s['split']}] {_preset(s['weather'])}, {_fmt_stops(s)}, "
+            f"  {s['key']} [{s['split']}] {s['preset'] or 'unknown'}, {_fmt_stops(s)}, "
             f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz"
             f"{'' if s['frames_kept'] else ' (not kept)'}, "
             f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 
 from eventsim.formats.events_h5 import EventsReader
-from eventsim.formats.render_zarr import open_render
+from eventsim.formats.render_zarr import open_render, weather_preset
 from eventsim.tools.dataset import SequenceRef
 from scenes import CLASSES, SemanticClass
 
@@ -142,7 +142,7 @@ def sequence_counts(ref: SequenceRef) -> StatsCounts:
     root = open_render(ref.render_path)
     attrs = dict(root.attrs)
     max_depth_m = float(attrs.get("max_depth_m", 1000.0))
-    preset = str((attrs.get("weather") or {}).get("name", "unknown"))
+    preset = weather_preset(attrs) or "unknown"
     label_t = np.asarray(root["label_t_us"][:], np.int64)
     semantic, depth = root["semantic"], root["depth"]
     counts = StatsCounts(sequences=1, presets=Counter({preset: 1}))
