@@ -1,7 +1,7 @@
 """Render-stage throughput on the real towns.
 
 Usage:
-    .venv/bin/python perf/bench_render.py [--towns 1 2 3 5] [--frames 300] [--seconds 2] [--supersample 2] [--shadows]
+    .venv/bin/python perf/bench_render.py [--towns 1 2 3 5] [--frames 300] [--seconds 2] [--size 512x256] [--supersample 2] [--shadows]
         [--view-distance 250] [--no-end-to-end] [--json OUT]
     .venv/bin/python perf/bench_render.py --against OLD_RENDERER_PY [--towns ...] [--frames 300]
     .venv/bin/python perf/bench_render.py --breakdown [--towns ...] [--frames 300]
@@ -21,9 +21,9 @@ the machine's load weighs on both alike; it reports each one's gray frames/s and
 differ (gray frames; rgb, depth and classes at every fifth frame).
 
 ``--breakdown`` splits a gray frame of this renderer into its steps (each timed alone, glFinish
-after each GL step): culling, ``mjv_updateScene``, the draw-order sort, the lit pass, the read-back,
+after each GL step): culling, ``mjv_updateScene``, the ground's texture scale and the draw-order sort, the lit pass, the read-back,
 the block mean and gray conversion, and two reference passes: an empty scene (clear, sky, haze)
-and the ground plane alone.
+and the ground plane alone (drawn coarse, as the renderer draws it).
 """
 
 import argparse
@@ -212,7 +212,7 @@ def breakdown_town(town: int, frames: int, settings: dict) -> dict:
             timed("pass: ground plane alone", lit, r, 1)
             r._scene.ngeom = n
             timed("pass: model order", lit, r)
-            timed("sort", r._front_to_back, data.cam_xpos[r._cam_id])
+            timed("texture scale + sort", r._arrange, data.cam_xpos[r._cam_id])
             timed("pass: sorted, 64x32 (draws and vertices, little fill)", small, r)
             timed("pass: lit (sorted)", lit, r)
             timed("read-back RGBA", rgba, r)
@@ -252,6 +252,7 @@ def main() -> None:
     ap.add_argument("--towns", type=int, nargs="+", default=list(scenes.TOWNS))
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--size", type=str, default=f"{RenderConfig.width}x{RenderConfig.height}", help="WIDTHxHEIGHT")
     ap.add_argument("--supersample", type=int, default=RenderConfig.supersample)
     ap.add_argument("--shadows", action="store_true")
     ap.add_argument("--view-distance", type=float, default=RenderConfig.view_distance_m, help="0: no distance rule")
@@ -262,7 +263,8 @@ def main() -> None:
     ap.add_argument("--after", type=str, default=None, help="with --against: the renderer.py to compare (default: this one)")
     ap.add_argument("--breakdown", action="store_true", help="milliseconds per step of a gray frame")
     args = ap.parse_args()
-    settings = {"supersample": args.supersample, "shadows": args.shadows, "view_distance_m": args.view_distance or None}
+    width, height = (int(v) for v in args.size.lower().split("x"))
+    settings = {"width": width, "height": height, "supersample": args.supersample, "shadows": args.shadows, "view_distance_m": args.view_distance or None}
     if args.against or args.breakdown:
         rows = []
         for town in args.towns:

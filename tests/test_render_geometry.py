@@ -241,3 +241,54 @@ def test_front_to_back_order_changes_no_pixel_but_at_exact_ties_and_labels_stay_
     assert np.any(tie & (semantic == C.VEHICLE)) and np.any(semantic == C.ROADLINE)
     differ = np.any(rgb != stock_rgb, axis=-1)
     assert differ.any() and not np.any(differ & ~tie)
+
+
+def _ground_scene(texrepeat, texuniform):
+    """A textured infinite ground plane under haze and a skybox, a box standing on it, one sun."""
+    spec = mujoco.MjSpec()
+    spec.nuser_geom = 1
+    spec.stat.extent = 100.0
+    spec.visual.map.znear = 0.1 / 100.0
+    spec.visual.map.zfar = 2500.0 / 100.0
+    spec.visual.map.haze = 0.3
+    spec.visual.rgba.haze = [0.8, 0.8, 0.85, 1.0]
+    spec.visual.quality.offsamples = 0
+    spec.visual.headlight.active = 0
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.3, 0.5, 0.8], rgb2=[0.9, 0.9, 0.9], width=64, height=384)
+    spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                     rgb1=[0.2, 0.3, 0.2], rgb2=[0.6, 0.5, 0.4], width=64, height=64)
+    material = spec.add_material(name="grass", texuniform=texuniform, texrepeat=list(texrepeat), specular=0.0)
+    material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "checker"
+    spec.worldbody.add_light(type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=[0.3, 0.2, -1.0], diffuse=[0.7] * 3,
+                             ambient=[0.3] * 3, specular=[0, 0, 0])
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], material="grass", userdata=[C.TERRAIN])
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[25.0, 3.0, 2.0], size=[2.0, 2.0, 2.0], rgba=[0.7, 0.2, 0.2, 1],
+                            userdata=[C.BUILDING])
+    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 1.5], fovy=50.0)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = [0, -1, 0, 0.15, 0, 1]  # looking along +x, tilted down to see ground, horizon and sky
+    return spec.compile(), np.array([C.TERRAIN, C.BUILDING], dtype=np.uint8)
+
+
+@pytest.mark.parametrize("texrepeat, texuniform", [((0.2, 0.2), True), ((0.35, 0.6), True), ((3.0, 7.0), False)])
+def test_infinite_plane_drawn_coarse_looks_as_mujocos_own(texrepeat, texuniform):
+    # The renderer builds an infinite plane's grid coarse (_coarse_planes): the texture must lie where
+    # MuJoCo's 200 x 200 grid puts it, the haze must stay, and the model must be left as it was.
+    model, classes = _ground_scene(texrepeat, texuniform)
+    size = model.geom_size.copy()
+    width, height = 128, 64
+    r, (rgb, depth, semantic, _) = _labels(model, classes, width, height)
+    np.testing.assert_array_equal(model.geom_size, size)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    stock_rgb, stock_depth, stock_geom = _stock(model, data, width, height)
+    assert np.any(stock_geom == 0) and np.any(stock_geom < 0)  # ground and sky both in view
+    # A texture shifted by a fraction of a tile would differ by tens of levels over half the ground;
+    # what differs is float32 rounding of texture coordinates that now run 0 to 1 over the plane.
+    diff = np.abs(rgb.astype(int) - stock_rgb)
+    assert diff.max() <= 2 and np.mean(diff > 0) < 0.1
+    # depth interpolated in float32 across 500 m cells instead of 26 m ones: within 3e-5 of it
+    ground = stock_geom == 0
+    np.testing.assert_allclose(depth[ground], stock_depth[ground], rtol=3e-5)
+    np.testing.assert_array_equal(semantic, np.where(stock_geom < 0, SKY_CLASS, classes[stock_geom]))

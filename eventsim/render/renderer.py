@@ -41,6 +41,7 @@ depth (coplanar faces of two geoms, which the road layer's fixed order keeps as 
 label passes restore the model's order first, so that the class at such a tie stays as it was.
 """
 
+import contextlib
 import ctypes
 import math
 from dataclasses import dataclass
@@ -60,6 +61,12 @@ _HIDDEN_GROUP = mujoco.mjNGROUP - 1
 
 # World geoms whose top lies below this height (m) form the road layer, drawn last (module docstring).
 _GROUND_LAYER_TOP_M = 0.3
+
+# mjvGeom.objtype of a model geom, as a plain int: comparing an array with the enum costs 0.5 ms.
+_OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
+
+# Cell side (m) of the grid an infinite plane is drawn with (module docstring); MuJoCo's is 26 m.
+_PLANE_CELL_M = 500.0
 
 # struct mjvGeom of MuJoCo 4 (include/mujoco/mjvisualize.h), to reorder a scene's geoms in place;
 # checked against the bindings' own field addresses when a renderer is made (_scene_geoms).
@@ -192,6 +199,8 @@ class CameraRenderer:
         self._option.geomgroup[_HIDDEN_GROUP] = 0
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 100))
         self._geoms = _scene_geoms(self._scene)
+        # The same buffer, one opaque item per geom: permuting it moves bytes, 25x faster than by field.
+        self._geom_items = self._geoms.view(np.dtype((np.void, _MJVGEOM.itemsize)))
         self._ground = _ground_layer(model)
         self._order = np.arange(0)  # the draw order of the scene's geoms, indices into the model's order
         self._scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = bool(fog)
@@ -217,7 +226,8 @@ class CameraRenderer:
 
         self._gl = mujoco.GLContext(glob.offwidth, glob.offheight)
         self._gl.make_current()
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        with _coarse_planes(model) as self._plane_texscale:
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
 
@@ -290,25 +300,29 @@ class CameraRenderer:
             raise RuntimeError("CameraRenderer is closed")
         self._cull(data)
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        self._front_to_back(data.cam_xpos[self._cam_id])
+        self._arrange(data.cam_xpos[self._cam_id])
 
-    def _front_to_back(self, camera_pos: np.ndarray) -> None:
-        """Reorder the scene's geoms for the lit pass (module docstring); remember the order."""
+    def _arrange(self, camera_pos: np.ndarray) -> None:
+        """After mjv_updateScene: the coarse planes' texture scale, then the geoms front to back for
+        the lit pass (module docstring), remembering the order."""
         geoms = self._geoms[: self._scene.ngeom]
-        model_geom = geoms["objtype"] == mujoco.mjtObj.mjOBJ_GEOM
+        model_geom = geoms["objtype"] == _OBJ_GEOM
+        for geom_id, scale in self._plane_texscale.items():
+            geoms["texrepeat"][model_geom & (geoms["objid"] == geom_id)] *= scale
         # mjr_render's own rules: alpha below 0.995 is transparent (drawn sorted, after the rest),
         # and only the first reflective geom of the scene reflects.
         last = ~model_geom | (geoms["rgba"][:, 3] < 0.995) | (geoms["reflectance"] > 0)
         last[model_geom] |= self._ground[geoms["objid"][model_geom]]
         rel = geoms["pos"] - camera_pos.astype(np.float32)
         self._order = np.argsort(np.where(last, np.inf, np.einsum("ij,ij->i", rel, rel)), kind="stable")
-        geoms[:] = geoms[self._order]
+        items = self._geom_items[: len(geoms)]
+        items[:] = items[self._order]
 
     def _model_order(self) -> None:
         """Put the scene's geoms back in the order mjv_updateScene made."""
-        geoms = self._geoms[: self._scene.ngeom]
-        geoms[self._order] = geoms.copy()
-        self._order = np.arange(len(geoms))
+        items = self._geom_items[: self._scene.ngeom]
+        items[self._order] = items.copy()
+        self._order = np.arange(len(items))
 
     def _cull(self, data: mujoco.MjData) -> None:
         idx = self._cullable
@@ -361,9 +375,9 @@ class CameraRenderer:
         # The scene's geoms change every frame (culling, moving objects), so the table is rebuilt;
         # only label frames (25 Hz) pay for it.
         lut = np.full(self._scene.ngeom + 2, self.model.ngeom, dtype=np.int32)
-        for g in self._scene.geoms[: self._scene.ngeom]:
-            if g.segid >= 0 and g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
-                lut[g.segid + 1] = g.objid
+        geoms = self._geoms[: self._scene.ngeom]
+        mine = (geoms["segid"] >= 0) & (geoms["objtype"] == _OBJ_GEOM)
+        lut[geoms["segid"][mine] + 1] = geoms["objid"][mine]
         return lut[np.minimum(segid, len(lut) - 1)]
 
 
@@ -389,6 +403,37 @@ def _scene_geoms(scene: mujoco.MjvScene) -> np.ndarray:
     if found != list(range(1, len(scalars) + 1)):
         raise mismatch
     return view
+
+
+@contextlib.contextmanager
+def _coarse_planes(model: mujoco.MjModel):
+    """While MuJoCo builds its GL context: every infinite plane as a finite one of _PLANE_CELL_M cells.
+
+    MuJoCo makes a plane's display list once, from ``geom_size``, when the context is created
+    (render_context.c, makePlane): an infinite plane becomes a 200 x 200 grid of half-extent
+    1.05 zfar + one texture period, with texture coordinates 0.5 x per metre; a finite plane of
+    half-size R becomes a grid over [-R, R] with coordinates running 0 to 1. Each half-size here is
+    MuJoCo's own half-extent rounded up to a whole texture period, so that texture repeats scaled
+    by R (yielded as {geom id: (R_x, R_y)}, applied to the scene's geoms every frame) put every
+    texel where the infinite plane put it. The sizes are restored on exit: the scene still sees an
+    infinite plane (its texture mapping, the haze at the horizon), and physics never looks.
+    """
+    zfar = model.vis.map.zfar * model.stat.extent
+    planes = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (model.geom_size[:, 0] <= 0)
+                            & (model.geom_size[:, 1] <= 0))
+    saved = model.geom_size[planes].copy()
+    scale = {}
+    for g in planes:
+        mat = model.geom_matid[g]
+        repeat = model.mat_texrepeat[mat] if mat >= 0 else np.zeros(2)
+        period = np.where(repeat > 0, 2.0 / np.where(repeat > 0, repeat, 1.0), 2.1 * zfar / (mujoco.mjMAXPLANEGRID - 2))
+        half = np.ceil((1.05 * zfar + period) / period) * period  # MuJoCo's extent, whole periods
+        model.geom_size[g] = [half[0], half[1], _PLANE_CELL_M / 2]  # size[2]: half the cell
+        scale[int(g)] = half.astype(np.float32)
+    try:
+        yield scale
+    finally:
+        model.geom_size[planes] = saved
 
 
 def _ground_layer(model: mujoco.MjModel) -> np.ndarray:
