@@ -1,8 +1,8 @@
 """The scene builder: one sequence's world as an MjSpec, with the plan its driver follows.
 
 Geoms are added in a fixed order (ground, the town's static plan, the far field, the lamps' light
-pools when lit, parked cars, traffic bodies, pedestrian bodies, the ego car with its headlights and
-the sun's anchor) and every random draw comes from its own stream of the sequence seed (weather,
+pools when lit, parked cars, traffic bodies, pedestrian bodies, the ego car with its headlights, the
+sun's anchor, and a sleeping body that spares the physics step the static geoms) and every random draw comes from its own stream of the sequence seed (weather,
 route, traffic, pedestrians, parked cars, textures, light cycles; the far field seeds its own from
 the same inputs), so a world is a pure function of (town, split, seed, camera). Tagged plan geoms
 (traffic-light lamps, stop signs, crossings) are named by their tags, so the driver finds them.
@@ -235,6 +235,23 @@ def _add_ground(spec: mujoco.MjSpec, L: Layout, mats: _Materials | None) -> None
     ground.userdata = [ground_cls]
 
 
+def _static_poses_once(spec: mujoco.MjSpec) -> None:
+    """Have MuJoCo compute the static geoms' poses once, at reset, rather than at every step.
+
+    mj_kinematics places every geom at every step, the town's thousands of static ones included:
+    48 of the 53 us of a physics step on town 3. With sleeping enabled it skips the static bodies'
+    geoms whenever some tree is asleep, so one is: a body with no geom, far below the ground,
+    initialised asleep, which nothing can wake (it touches nothing and no constraint holds it). The
+    ego car is never allowed to sleep. Every other number of the drive is computed as before, bit for
+    bit (tests/test_scenes_driver.py); a lead-in step costs a third less.
+    """
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    spec.body(EGO_BODY).sleep = mujoco.mjtSleepPolicy.mjSLEEP_NEVER
+    sleeper = spec.worldbody.add_body(name="static_poses_once", pos=[0.0, 0.0, -1000.0], mass=1.0, inertia=[1.0, 1.0, 1.0])
+    sleeper.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0.0, 0.0, 1.0])
+    sleeper.sleep = mujoco.mjtSleepPolicy.mjSLEEP_INIT
+
+
 def _car_size(geoms: list[G]) -> tuple[float, float, float]:
     """Full length, width and height of a car drawn at the origin facing +x (boxes and rolled wheel cylinders)."""
     length = max(2 * g.size[0] if g.kind == "box" else 2 * (abs(g.pos[0]) + g.size[0]) for g in geoms)
@@ -334,6 +351,7 @@ def build_scene(town: int, *, seed: int, camera: CameraConfig, split: str | None
     dplan = DriverPlan(ego, routes, s0, sizes, extend_seed, draw_signals(L, plan, r_signals), _stop_signs(plan), plan, peds)
     add_ego_car(spec, camera, headlights=weather["headlights"])
     _add_sun(spec, weather)
+    _static_poses_once(spec)
 
     meta = {
         "town": town,

@@ -126,3 +126,31 @@ def test_physics_only_world_drives_the_same():
     full = _drive(3, None, seed=7, seconds=4.0, every=50)[4]
     bare = _drive(3, None, seed=7, seconds=4.0, every=50, visual=False)[4]
     assert np.array_equal(full, bare)
+
+
+def test_static_poses_computed_once_and_the_drive_unchanged():
+    """The sleeping body of scenes.builder._static_poses_once spares each step the static geoms' poses
+    and changes nothing else: the same drive, bit for bit, as with every geom placed at every step."""
+    sc = scenes.build_scene(3, seed=7, camera=CAM)
+    once = sc.compile()
+    every_step = sc.compile()
+    every_step.opt.enableflags &= ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    visual_only = np.flatnonzero((once.geom_bodyid == 0) & (once.geom_contype == 0) & (once.geom_conaffinity == 0))
+    assert len(visual_only) > 1000
+    runs = []
+    for m in (once, every_step):
+        d = mujoco.MjData(m)
+        drv = sc.make_driver(m, d, np.random.default_rng(7))
+        drv.reset()
+        placed = d.geom_xpos[visual_only].copy()
+        d.geom_xpos[visual_only] = np.nan  # a step that places them again overwrites the NaNs
+        for i in range(2000):
+            drv.step()
+            if i % 2 == 0:
+                drv.sync_visuals()
+        # the sleeping body's own coordinate comes last; it falls where sleeping is off
+        runs.append((d.qpos[:-1].copy(), d.qvel[:-1].copy(), d.geom_xpos[once.geom_bodyid != 0].copy(), d.geom_xpos[visual_only], placed))
+    (q, v, moving, kept, placed), (q2, v2, moving2, replaced, _) = runs
+    assert np.array_equal(q, q2) and np.array_equal(v, v2) and np.array_equal(moving, moving2)
+    assert np.all(np.isnan(kept))
+    np.testing.assert_array_equal(replaced, placed)
