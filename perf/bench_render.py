@@ -21,7 +21,7 @@ the machine's load weighs on both alike; it reports each one's gray frames/s and
 differ (gray frames; rgb, depth and classes at every fifth frame).
 
 ``--breakdown`` splits a gray frame of this renderer into its steps (each timed alone, glFinish
-after each GL step): culling, ``mjv_updateScene``, the ground's texture scale and the draw-order sort, the lit pass, the read-back,
+after each GL step): culling, ``mjv_updateScene``, the ground's placement and the draw-order sort, the lit pass, the read-back,
 the block mean and gray conversion, and two reference passes: an empty scene (clear, sky, haze)
 and the ground plane alone (drawn coarse, as the renderer draws it).
 """
@@ -212,7 +212,7 @@ def breakdown_town(town: int, frames: int, settings: dict) -> dict:
             timed("pass: ground plane alone", lit, r, 1)
             r._scene.ngeom = n
             timed("pass: model order", lit, r)
-            timed("texture scale + sort", r._arrange, data.cam_xpos[r._cam_id])
+            timed("ground placed + sort", r._arrange, data)
             timed("pass: sorted, 64x32 (draws and vertices, little fill)", small, r)
             timed("pass: lit (sorted)", lit, r)
             timed("read-back RGBA", rgba, r)

@@ -226,7 +226,7 @@ class CameraRenderer:
 
         self._gl = mujoco.GLContext(glob.offwidth, glob.offheight)
         self._gl.make_current()
-        with _coarse_planes(model) as self._plane_texscale:
+        with _coarse_planes(model) as self._planes:
             self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
@@ -300,15 +300,24 @@ class CameraRenderer:
             raise RuntimeError("CameraRenderer is closed")
         self._cull(data)
         mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        self._arrange(data.cam_xpos[self._cam_id])
+        self._arrange(data)
 
-    def _arrange(self, camera_pos: np.ndarray) -> None:
-        """After mjv_updateScene: the coarse planes' texture scale, then the geoms front to back for
-        the lit pass (module docstring), remembering the order."""
+    def _arrange(self, data: mujoco.MjData) -> None:
+        """After mjv_updateScene: the coarse planes placed and their texture scaled (_coarse_planes),
+        then the geoms front to back for the lit pass (module docstring), remembering the order."""
+        camera_pos = data.cam_xpos[self._cam_id]
         geoms = self._geoms[: self._scene.ngeom]
         model_geom = geoms["objtype"] == _OBJ_GEOM
-        for geom_id, scale in self._plane_texscale.items():
-            geoms["texrepeat"][model_geom & (geoms["objid"] == geom_id)] *= scale
+        for geom_id, (half, period) in self._planes.items():
+            row = model_geom & (geoms["objid"] == geom_id)
+            geoms["texrepeat"][row] *= half
+            # MuJoCo centres an infinite plane on the camera in steps of two texture periods, but on the
+            # camera of the previous update (mjv_updateScene places the geoms before the camera), so a
+            # renderer's first frame had it at the origin; a coarse grid would show where it sits. The
+            # same rule on this frame's camera makes every image a function of the state alone.
+            axes = data.geom_xmat[geom_id].reshape(3, 3).T[:2]  # the plane's x and y axes, world frame
+            steps = np.floor(0.5 * (axes @ (camera_pos - data.geom_xpos[geom_id])) / period + 0.5)
+            geoms["pos"][row] = data.geom_xpos[geom_id] + (2 * period * steps) @ axes
         # mjr_render's own rules: alpha below 0.995 is transparent (drawn sorted, after the rest),
         # and only the first reflective geom of the scene reflects.
         last = ~model_geom | (geoms["rgba"][:, 3] < 0.995) | (geoms["reflectance"] > 0)
@@ -414,26 +423,27 @@ def _coarse_planes(model: mujoco.MjModel):
     1.05 zfar + one texture period, with texture coordinates 0.5 x per metre; a finite plane of
     half-size R becomes a grid over [-R, R] with coordinates running 0 to 1. Each half-size here is
     MuJoCo's own half-extent rounded up to a whole texture period, so that texture repeats scaled
-    by R (yielded as {geom id: (R_x, R_y)}, applied to the scene's geoms every frame) put every
-    texel where the infinite plane put it. The sizes are restored on exit: the scene still sees an
-    infinite plane (its texture mapping, the haze at the horizon), and physics never looks.
+    by R (in the scene, every frame) put every texel where the infinite plane put it. The sizes
+    are restored on exit: the scene still sees an infinite plane (its texture mapping, the haze at
+    the horizon), and physics never looks. Yields {geom id: (half-sizes, texture periods)}, each
+    (2,), for :meth:`CameraRenderer._arrange`.
     """
     zfar = model.vis.map.zfar * model.stat.extent
-    planes = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (model.geom_size[:, 0] <= 0)
-                            & (model.geom_size[:, 1] <= 0))
-    saved = model.geom_size[planes].copy()
-    scale = {}
-    for g in planes:
+    infinite = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (model.geom_size[:, 0] <= 0)
+                              & (model.geom_size[:, 1] <= 0))
+    saved = model.geom_size[infinite].copy()
+    planes = {}
+    for g in infinite:
         mat = model.geom_matid[g]
         repeat = model.mat_texrepeat[mat] if mat >= 0 else np.zeros(2)
         period = np.where(repeat > 0, 2.0 / np.where(repeat > 0, repeat, 1.0), 2.1 * zfar / (mujoco.mjMAXPLANEGRID - 2))
         half = np.ceil((1.05 * zfar + period) / period) * period  # MuJoCo's extent, whole periods
         model.geom_size[g] = [half[0], half[1], _PLANE_CELL_M / 2]  # size[2]: half the cell
-        scale[int(g)] = half.astype(np.float32)
+        planes[int(g)] = (half.astype(np.float32), period)
     try:
-        yield scale
+        yield planes
     finally:
-        model.geom_size[planes] = saved
+        model.geom_size[infinite] = saved
 
 
 def _ground_layer(model: mujoco.MjModel) -> np.ndarray:
