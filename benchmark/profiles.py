@@ -57,6 +57,10 @@ class DataSpec:
     town5_seconds: Optional[float] = None  # None: ``seconds``
     width: int = 160
     height: int = 80
+    # The gray frames' timing: a fixed rate in Hz in every profile (paper and smoke 500 Hz, quick 250 Hz),
+    # never adaptive timing (RenderConfig rate "adaptive"): measured against a 2 kHz reference it was as
+    # accurate as 500 Hz at fewer frames only on a clip where the car stands still, not on the driving
+    # ones (docs/PERFORMANCE.md, "Adaptive frame timing"), so the fixed rate stays.
     rate_hz: int = 500
     label_rate_hz: int = 25
     # Sun shadows: in the paper profile (it renders on a cluster or GPU), not where the render

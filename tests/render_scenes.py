@@ -40,3 +40,44 @@ def wall_scene(*, distance_m: float, width: int = 64, height: int = 32, hfov_deg
     cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
     model = spec.compile()
     return model, np.array(classes, dtype=np.uint8)
+
+
+def bar_scene(*, distance_m: float = 4.0, width: int = 64, height: int = 16, hfov_deg: float = 90.0,
+              steps: tuple[tuple[float, float], ...] = ((0.0, 0.1),)) -> tuple[mujoco.MjModel, np.ndarray]:
+    """wall_scene's camera and a light gray wall ``distance_m`` away, and a bar in front of it on a mocap body.
+
+    The bar is a row of thin boxes side by side in one plane 1 cm in front of the wall, each
+    (offset_m, gray) in ``steps`` (offsets increasing): box i covers world y from mocap y + offset_i
+    to the next box's offset (the last one far beyond the view), so one box is a sharp edge and
+    many a soft one. The camera looks along +x and image right is world -y: the bar's leading
+    (right) edge in the image is at world y = mocap y + steps[0][0], and moving the mocap body along
+    -y moves it right. The boxes are 20 um thick (a thicker box's side faces, seen edge-on, catch
+    subsamples) and no larger than the view needs (triangles reaching far outside the view
+    rasterise with cracks on llvmpipe). Headlight only, no specular light: each surface images as one gray.
+    """
+    spec = mujoco.MjSpec()
+    spec.nuser_geom = 1
+    spec.stat.extent = 100.0
+    spec.visual.map.znear = 0.1 / 100.0
+    spec.visual.map.zfar = 2500.0 / 100.0
+    spec.visual.global_.offwidth = max(4 * width, 640)
+    spec.visual.global_.offheight = max(4 * height, 480)
+    spec.visual.quality.offsamples = 0
+    spec.visual.headlight.active = 1
+    spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
+    spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    half = 4.0 * distance_m
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[distance_m + 0.5, 0, 0], size=[0.5, half, half],
+                            rgba=[0.8, 0.8, 0.8, 1], userdata=[SemanticClass.BUILDING])
+    bar = spec.worldbody.add_body(name="bar", mocap=True, pos=[0, 0, 0])
+    offsets = [o for o, _ in steps] + [steps[-1][0] + 2 * half]
+    for (lo, gray), hi in zip(steps, offsets[1:]):
+        bar.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[distance_m - 0.01, (lo + hi) / 2, 0], size=[2e-5, (hi - lo) / 2, half],
+                     rgba=[gray, gray, gray, 1], userdata=[SemanticClass.VEHICLE])
+    fovy = 2 * np.degrees(np.arctan(np.tan(np.radians(hfov_deg) / 2) * height / width))
+    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 0], fovy=fovy)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
+    model = spec.compile()
+    return model, np.array([SemanticClass.BUILDING] + [SemanticClass.VEHICLE] * len(steps), dtype=np.uint8)

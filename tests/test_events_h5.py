@@ -57,6 +57,67 @@ def test_round_trip_in_appends_and_dsec_layout(tmp_path):
     assert back["t"].dtype == np.int64
 
 
+def test_each_dataset_has_the_blosc_shuffle_chosen_for_it(tmp_path):
+    """Blosc (DSEC's filter 32001) with zstd level 1 everywhere; the bit shuffle for x, t and p, the byte shuffle for y."""
+    path = tmp_path / "events.h5"
+    write_events(path, sample(5000), width=64, height=48, attrs={})
+    bit, byte = hdf5plugin.Blosc.BITSHUFFLE, hdf5plugin.Blosc.SHUFFLE
+    shuffles = {"x": bit, "y": byte, "t": bit, "p": bit, "ms_to_idx": byte}
+    with h5py.File(path, "r") as f:
+        for name, shuffle in shuffles.items():
+            plist = f[name if name == "ms_to_idx" else f"events/{name}"].id.get_create_plist()
+            assert plist.get_nfilters() == 1, name
+            filter_id, _, options, _ = plist.get_filter(0)
+            assert filter_id == 32001 and options[4:7] == (1, shuffle, 5), (name, options)  # clevel, shuffle, zstd
+
+
+def test_the_bytes_do_not_depend_on_which_libzstd_the_process_loaded(tmp_path):
+    """The same events give the same file in this process (GL loaded: Mesa brings the system libzstd, which takes the
+    place of hdf5plugin's own), in a fresh process without GL, and in one that loads the system libzstd first."""
+    import ctypes.util
+    import os
+    import subprocess
+    import sys
+
+    write = ("import sys, numpy as np; from eventsim.formats.events_h5 import write_events; "
+             "ev = dict(np.load(sys.argv[1])); write_events(sys.argv[2], ev, width=64, height=48, attrs={})")
+    ev = sample(40_000, seed=9)
+    np.savez(tmp_path / "ev.npz", **ev)
+    write_events(tmp_path / "here.h5", ev, width=64, height=48, attrs={})
+    envs = {"fresh.h5": {}}
+    system = ctypes.util.find_library("zstd")
+    if system:
+        envs["system.h5"] = {"LD_PRELOAD": system}
+    for name, extra in envs.items():
+        subprocess.run([sys.executable, "-c", write, str(tmp_path / "ev.npz"), str(tmp_path / name)], check=True,
+                       env={**os.environ, **extra})
+        assert (tmp_path / name).read_bytes() == (tmp_path / "here.h5").read_bytes(), name
+
+
+def test_files_written_with_the_earlier_codec_read_the_same(tmp_path, monkeypatch):
+    """Files made before the per-dataset shuffles (Blosc zstd 1, byte shuffle everywhere) read as before: HDF5 records the filters."""
+    from eventsim.formats import events_h5
+
+    ev = sample(20_000, seed=3)
+    now, before = tmp_path / "now.h5", tmp_path / "before.h5"
+    write_events(now, ev, width=64, height=48, attrs={}, t_offset_us=900_000)
+    earlier = hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.SHUFFLE)
+    monkeypatch.setattr(events_h5, "_COMPRESSION", {name: earlier for name in events_h5._COMPRESSION})
+    write_events(before, ev, width=64, height=48, attrs={}, t_offset_us=900_000)
+    monkeypatch.undo()
+    with h5py.File(before, "r") as f:
+        assert f["events/x"].id.get_create_plist().get_filter(0)[2][4:7] == (1, hdf5plugin.Blosc.SHUFFLE, 5)
+    assert now.read_bytes() != before.read_bytes()
+    for path in (now, before):
+        with EventsReader(path) as r:
+            for window in ((None, None), (1_200_000, 1_300_000)):
+                got = r.slice(*window)
+                lo, hi = window[0] or 0, window[1] or 1 << 62
+                mask = (ev["t"] >= lo) & (ev["t"] < hi)
+                for k in "xytp":
+                    np.testing.assert_array_equal(got[k], ev[k][mask], err_msg=f"{path.name} {k}")
+
+
 def test_appends_across_chunk_boundaries_and_late_attributes(tmp_path, monkeypatch):
     """Events are staged a chunk at a time: appends smaller and larger than a chunk, and ending
     mid-chunk, round-trip exactly; attributes given to close() are there."""

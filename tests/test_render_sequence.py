@@ -17,7 +17,7 @@ import eventsim
 import scenes
 from eventsim.cli import main
 from eventsim.errors import FormatError
-from eventsim.formats.render_zarr import open_actors
+from eventsim.formats.render_zarr import DEPTH_REL_ERROR, open_actors
 from scenes.actors import PED_ID_BASE, ActorClass
 
 pytestmark = needs_gl
@@ -104,8 +104,9 @@ def test_lead_in_is_the_unrecorded_start_of_the_same_drive(town1, tmp_path):
         np.testing.assert_array_equal(clip[name][:], rest[name][200:])
     np.testing.assert_array_equal(clip["intensity"][:], rest["intensity"][100:])
     # the z-buffer read back differs in its last bits between GL contexts with different histories (seen: 2.7e-6
-    # relative at 172 m)
-    np.testing.assert_allclose(clip["depth"][:], rest["depth"][5:], rtol=1e-5)
+    # relative at 172 m), and the stored depth is rounded, each value by up to DEPTH_REL_ERROR: two such values may
+    # round a step apart (2 x DEPTH_REL_ERROR, with margin)
+    np.testing.assert_allclose(clip["depth"][:], rest["depth"][5:], rtol=1e-5 + 3 * DEPTH_REL_ERROR)
 
 
 def test_manifest_lists_every_sequence_with_digest(town1):

@@ -1,19 +1,22 @@
-"""render.zarr format 3: every array reads back exactly through open_render and plain zarr, with and without
-the gray frames; files of format 2 (written here with that format's codecs) still read; ``label_gray`` is
-the kept intensity at label times."""
+"""render.zarr format 4: every array reads back through open_render and plain zarr, with and without the gray
+frames, exactly but for depth, which reads back rounded to 13 mantissa bits (checked against a plain
+reference of that rounding and against its bound, the sky exact); files of formats 2 and 3 (written here
+with those formats' codecs) still read, depth exactly; ``label_gray`` is the kept intensity at label times."""
 
+import math
 import shutil
 
 import numpy as np
 import pytest
 import zarr
 from conftest import needs_gl
-from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec
+from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec, ZstdCodec
+from zarr.codecs.numcodecs import Delta
 
 from eventsim import open_render
 from eventsim.errors import FormatError
-from eventsim.formats.render_zarr import (ACTORS, READABLE_FORMATS, RENDER_FORMAT, VEHICLE_FIELDS, RenderWriter,
-                                          gray_of_rgb, has_frames, label_gray, render_schema)
+from eventsim.formats.render_zarr import (ACTORS, DEPTH_KEEPBITS, DEPTH_REL_ERROR, READABLE_FORMATS, RENDER_FORMAT, VEHICLE_FIELDS,
+                                          RenderWriter, depth_rel_error, gray_of_rgb, has_frames, label_gray, render_schema)
 from test_render_actors import fake_table, smooth_poses
 
 H, W, RATE, STEP = 24, 40, 500, 20  # STEP: frames per label
@@ -44,11 +47,11 @@ def sequence_arrays(seed: int = 0) -> dict[str, np.ndarray]:
     return arrays
 
 
-def write_render(path, arrays: dict[str, np.ndarray], *, frames: bool = True) -> None:
+def write_render(path, arrays: dict[str, np.ndarray], *, frames: bool = True, max_depth_m: float = 1000.0) -> None:
     """Through RenderWriter, in the render loop's order (every frame's time given, its image too)."""
     labels = {int(t): k for k, t in enumerate(arrays["label_t_us"])}
     with RenderWriter(path, height=H, width=W, n_frames=N_FRAMES, n_labels=len(labels), n_vehicle=N_VEHICLE,
-                      attrs={"town": 1, "sequence": 0}, actors=fake_table(), frames=frames) as w:
+                      attrs={"town": 1, "sequence": 0, "max_depth_m": max_depth_m}, actors=fake_table(), frames=frames) as w:
         for m, t in enumerate(arrays["vehicle/t_us"]):
             w.add_vehicle(int(t), {name: arrays[f"vehicle/{name}"][m] for name in VEHICLE_FIELDS})
             w.add_actors(arrays[f"{ACTORS}/pose"][m])
@@ -65,22 +68,94 @@ def arrays() -> dict[str, np.ndarray]:
     return sequence_arrays()
 
 
+def rounded_reference(depth: np.ndarray, keepbits: int = DEPTH_KEEPBITS) -> np.ndarray:
+    """Each value rounded to ``keepbits`` mantissa bits, to nearest with ties to even, one at a time in plain Python.
+
+    math.frexp gives d = m 2^e with 0.5 <= m < 1; m 2^(keepbits + 1) is exact in a double, and
+    Python's round() rounds half to even: the rounding the format documents, written without its codec.
+    """
+    out = []
+    for d in np.asarray(depth, np.float32).ravel().tolist():
+        if d == 0 or not math.isfinite(d):
+            out.append(d)
+            continue
+        m, e = math.frexp(d)
+        out.append(math.ldexp(round(math.ldexp(m, keepbits + 1)), e - keepbits - 1))
+    return np.array(out, np.float32).reshape(np.shape(depth))
+
+
 @pytest.mark.parametrize("frames", [True, False])
-def test_every_array_reads_back_exactly(tmp_path, arrays, frames):
-    """Through open_render and through plain zarr: the same values, dtypes and shapes as written, whatever the codecs."""
+def test_every_array_reads_back(tmp_path, arrays, frames):
+    """Through open_render and through plain zarr: the same dtypes and shapes as written, every value exact but depth's,
+    which is the plain reference's rounding of it, within DEPTH_REL_ERROR, the sky exact."""
     path = tmp_path / "render.zarr"
     write_render(path, arrays, frames=frames)
     expected = {name: a for name, a in arrays.items() if frames or name != "intensity"}
     root = open_render(path)
     plain = zarr.open_group(path, mode="r")
-    assert root.attrs["format"] == RENDER_FORMAT == READABLE_FORMATS[-1] == "eventsim-render/3"
+    assert root.attrs["format"] == RENDER_FORMAT == READABLE_FORMATS[-1] == "eventsim-render/4"
+    assert depth_rel_error(root) == root.attrs["depth_rel_error"] == DEPTH_REL_ERROR == 2.0**-14
     assert has_frames(root) is frames and ("intensity" in plain) is frames
     assert set(render_schema(1, 1, 1, 1, 1, 1, frames=frames)) == set(expected)
     for name, a in expected.items():
         for group in (root, plain):
             back = group[name][:]
             assert back.dtype == a.dtype and back.shape == a.shape, name
-            np.testing.assert_array_equal(back, a, err_msg=name)
+            if name == "depth":
+                np.testing.assert_array_equal(back, rounded_reference(a))
+                assert np.all(np.abs(back.astype(np.float64) - a) <= DEPTH_REL_ERROR * a)
+                np.testing.assert_array_equal(back[a == 1000.0], 1000.0)
+            else:
+                np.testing.assert_array_equal(back, a, err_msg=name)
+
+
+def test_depth_rounding_keeps_its_bound_and_the_sky_over_every_range(tmp_path, arrays):
+    """Values from 1 mm to the far limit, exact halfway cases and values just under max_depth_m: within 2^-14 relative,
+    never above max_depth_m, max_depth_m (the sky) and values with few mantissa bits exact, order kept."""
+    n_labels = len(arrays["label_t_us"])
+    rng = np.random.default_rng(5)
+    depth = np.exp(rng.uniform(np.log(1e-3), np.log(1000.0), (n_labels, H, W))).astype(np.float32)
+    quantum = np.float32(2.0 ** (9 - DEPTH_KEEPBITS))  # between 512 and 1024 m
+    special = np.array([1000.0, 1000.0 - quantum / 2, 1000.0 - quantum / 2 - quantum / 8, 999.99, 999.9, 512.0 + quantum / 2,
+                        512.0 + 3 * quantum / 2, 10.0, 20.0, 30.0, 80.0, 0.5, np.nextafter(np.float32(1000.0), np.float32(0))],
+                       np.float32)
+    depth.reshape(-1)[: len(special)] = special
+    path = tmp_path / "render.zarr"
+    write_render(path, {**arrays, "depth": depth})
+    back = open_render(path)["depth"][:]
+    np.testing.assert_array_equal(back, rounded_reference(depth))
+    rel = np.abs(back.astype(np.float64) - depth) / depth
+    assert rel.max() <= DEPTH_REL_ERROR and rel.max() > DEPTH_REL_ERROR / 2  # the bound holds and is nearly reached
+    assert back.max() == 1000.0 and np.all(back > 0)
+    b = back.reshape(-1)[: len(special)]
+    assert b[0] == b[1] == 1000.0  # a tie rounds to the even neighbour, 1000 itself
+    assert b[2] < 1000.0 and b[5] == 512.0 and b[6] == 512.0 + 2 * quantum  # ties to even, both ways
+    np.testing.assert_array_equal(b[7:12], special[7:12])  # few mantissa bits: exact
+    order = np.argsort(depth, axis=None, kind="stable")
+    assert np.all(np.diff(back.reshape(-1)[order]) >= 0)  # rounding never reorders values
+
+
+def test_a_max_depth_the_rounding_would_move_keeps_depth_lossless(tmp_path, arrays):
+    """333.3 m has more than 13 mantissa bits: rounded, the sky would no longer read max_depth_m, so depth is stored exactly."""
+    sky = np.float32(333.3)
+    depth = np.minimum(arrays["depth"], sky)
+    path = tmp_path / "render.zarr"
+    write_render(path, {**arrays, "depth": depth}, max_depth_m=333.3)
+    root = open_render(path)
+    assert depth_rel_error(root) == 0.0
+    np.testing.assert_array_equal(root["depth"][:], depth)
+    assert (root["depth"][:] == sky).any()
+
+
+def test_depth_and_rgb_chains_are_recorded_in_zarr_json(tmp_path, arrays):
+    """The codecs are in each array's metadata, so any zarr-python with numcodecs reads them without eventsim."""
+    path = tmp_path / "render.zarr"
+    write_render(path, arrays)
+    plain = zarr.open_group(path, mode="r")
+    depth = [c.to_dict() for c in plain["depth"].metadata.codecs]
+    rgb = [c.to_dict() for c in plain["rgb"].metadata.codecs]
+    assert depth[0] == {"name": "numcodecs.bitround", "configuration": {"keepbits": DEPTH_KEEPBITS}}
+    assert rgb[0]["name"] == "numcodecs.delta" and rgb[-1]["name"] == "zstd"
 
 
 def test_label_gray_is_the_gray_of_each_label_with_or_without_frames(tmp_path, arrays):
@@ -110,6 +185,55 @@ def test_frameless_writer_records_the_frame_clock_only(tmp_path, arrays):
     root = open_render(tmp_path / "render.zarr")
     np.testing.assert_array_equal(root["t_us"][:], arrays["t_us"])
     assert root.attrs["frames"] is False and "intensity" not in root
+
+
+def _format3(path, arrays: dict[str, np.ndarray], *, frames: bool = True) -> None:
+    """A file as format 3's writer laid it out: lossless depth (Blosc zstd 3, byte shuffle), rgb and semantic zstd 9, no delta on rgb."""
+    root = zarr.open_group(path, mode="w", zarr_format=3)
+    root.attrs.update({"format": "eventsim-render/3", "town": 1, "sequence": 0, "frames": frames, "max_depth_m": 1000.0})
+    root.create_group("vehicle")
+    root.create_group(ACTORS).attrs.update({"kinds": {"0": "car", "1": "pedestrian"}})
+    blosc1 = BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.shuffle)
+    layouts = {"intensity": {"filters": (TransposeCodec(order=(1, 2, 0)), Delta(dtype="|u1")), "compressors": (ZstdCodec(level=1),)},
+               "rgb": {"compressors": (ZstdCodec(level=9),)}, "semantic": {"compressors": (ZstdCodec(level=9),)},
+               "depth": {"compressors": (BloscCodec(cname="zstd", clevel=3, shuffle=BloscShuffle.shuffle),)},
+               f"{ACTORS}/pose": {"filters": (TransposeCodec(order=(1, 2, 0)),),
+                                  "compressors": (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.bitshuffle),)}}
+    for name, a in arrays.items():
+        if name == "intensity" and not frames:
+            continue
+        rows = {"intensity": 50, f"{ACTORS}/pose": 1000}.get(name, 5 if a.ndim >= 3 else 10_000)
+        chunks = (rows, *(max(1, n) for n in a.shape[1:]))
+        arr = root.create_array(name, shape=a.shape, dtype=a.dtype, chunks=chunks, fill_value=0,
+                                **layouts.get(name, {"compressors": (blosc1,)}))
+        arr[:] = a
+
+
+@pytest.mark.parametrize("frames", [True, False])
+def test_format_3_files_read_as_before(tmp_path, arrays, frames):
+    """Every array of a format 3 file exactly as written, depth too (that format stored it lossless); its frames attribute holds."""
+    path = tmp_path / "render.zarr"
+    _format3(path, arrays, frames=frames)
+    root = open_render(path)
+    assert root.attrs["format"] == "eventsim-render/3" and has_frames(root) is frames
+    assert depth_rel_error(root) == 0.0
+    for name, a in arrays.items():
+        if frames or name != "intensity":
+            np.testing.assert_array_equal(root[name][:], a, err_msg=name)
+    np.testing.assert_array_equal(label_gray(root, np.arange(len(arrays["label_t_us"]))), arrays["intensity"][::STEP])
+
+
+def test_format_4_stores_depth_in_fewer_bytes_than_format_3(tmp_path, arrays):
+    """On a smooth depth field (a tilted plane) the rounded depth is smaller than format 3's lossless one (at 24x40 the
+    chunk headers weigh: 0.6x; on 512x256 renders 0.07-0.13x, perf/bench_storage.py)."""
+    yy, xx = np.mgrid[:H, :W]
+    n_labels = len(arrays["label_t_us"])
+    plane = (1.5 * H / (yy + 1.0) * (1.0 + 0.01 * xx))[None].repeat(n_labels, 0) * (1 + 0.02 * np.arange(n_labels))[:, None, None]
+    smooth = {**arrays, "depth": np.minimum(plane, 1000.0).astype(np.float32)}
+    write_render(tmp_path / "4.zarr", smooth)
+    _format3(tmp_path / "3.zarr", smooth)
+    size = {v: sum(p.stat().st_size for p in (tmp_path / f"{v}.zarr" / "depth").rglob("c/**/*") if p.is_file()) for v in (3, 4)}
+    assert size[4] < 0.75 * size[3], size
 
 
 def _format2(path, arrays: dict[str, np.ndarray]) -> None:

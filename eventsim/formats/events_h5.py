@@ -10,7 +10,8 @@ This module is the only place that knows the layout::
     /t_offset   ()   int64    added to events/t gives the render clock
 
 Datasets are chunked and compressed with Blosc/zstd (HDF5 filter 32001) through hdf5plugin, as
-DSEC's files are, so DSEC's ``EventSlicer`` reads ours unchanged. :class:`EventsWriter` streams:
+DSEC's files are, so DSEC's ``EventSlicer`` reads ours unchanged (the shuffle differs per dataset:
+``_COMPRESSION``). :class:`EventsWriter` streams:
 it appends blocks, builds ``ms_to_idx`` as it goes, writes under ``events.h5.partial`` and renames
 on a successful close.
 """
@@ -53,8 +54,23 @@ EVENTS_SCHEMA = {**{f"events/{name}": dtype for name, dtype in EVENT_FIELDS.item
 # 2^18 events per HDF5 chunk: a millisecond-scale window decompresses one or two chunks, and
 # the per-chunk overhead stays well under 1 % of the write time.
 _CHUNK_EVENTS = 1 << 18
-# zstd level 1 with byte shuffle: fast enough to keep up with the simulator, and DSEC's codec.
-_COMPRESSION = hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=hdf5plugin.Blosc.SHUFFLE)
+# Blosc with zstd level 1 (HDF5 filter 32001, DSEC's), each dataset with the shuffle that measured
+# smallest (perf/bench_storage.py, docs/FORMAT.md "Storage"): the bit shuffle for x (9 of 16 bits
+# used at 512 wide), t (the high bits of neighbouring times agree) and p (1 bit of 8), the byte
+# shuffle for y. 3-11% smaller than the byte shuffle everywhere (the codec until issue 23; 9% over
+# eight sequences) at the same cost. Not a higher level: zstd above level 1 writes different bytes with different zstd
+# versions, and which one runs depends on the process: Mesa's GL loads the system libzstd, whose
+# symbols then take the place of hdf5plugin's own copy, so `eventsim render --events` (GL) and
+# `eventsim convert` (no GL) would no longer write the same file. Files written with the earlier
+# codec read unchanged: HDF5 records each dataset's filters.
+_BLOSC = {shuffle: hdf5plugin.Blosc(cname="zstd", clevel=1, shuffle=shuffle) for shuffle in (hdf5plugin.Blosc.SHUFFLE, hdf5plugin.Blosc.BITSHUFFLE)}
+_COMPRESSION = {
+    "x": _BLOSC[hdf5plugin.Blosc.BITSHUFFLE],
+    "y": _BLOSC[hdf5plugin.Blosc.SHUFFLE],
+    "t": _BLOSC[hdf5plugin.Blosc.BITSHUFFLE],
+    "p": _BLOSC[hdf5plugin.Blosc.BITSHUFFLE],
+    "ms_to_idx": _BLOSC[hdf5plugin.Blosc.SHUFFLE],
+}
 _MAX_T_REL = np.iinfo(np.uint32).max
 # Disk space claimed before each write (_DiskClaim), on top of the file's size and the data of the
 # write: data handed to HDF5 earlier but still in its chunk caches (1 MiB for each of the 4
@@ -194,7 +210,7 @@ class EventsWriter:
                 f.attrs[name] = _attr_value(name, value)
             group = f.create_group("events")
             self._dsets = {
-                name: group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CHUNK_EVENTS,), **_COMPRESSION)
+                name: group.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dtype, chunks=(_CHUNK_EVENTS,), **_COMPRESSION[name])
                 for name, dtype in EVENT_FIELDS.items()
             }
             f.create_dataset("t_offset", data=np.int64(self.t_offset_us))
@@ -309,7 +325,7 @@ class EventsWriter:
                 self._n_ms = end // 1000 + 1
             ms = np.concatenate(self._ms) if self._n_ms else np.zeros(1, np.uint64)
             self._claim_for(ms.nbytes)
-            self._file.create_dataset("ms_to_idx", data=ms, chunks=(min(len(ms), 1 << 16),), **_COMPRESSION)
+            self._file.create_dataset("ms_to_idx", data=ms, chunks=(min(len(ms), 1 << 16),), **_COMPRESSION["ms_to_idx"])
             file, self._file = self._file, None  # closed at most once, whatever happens
             file.close()
             self._claim.release()

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import zarr
 from zarr.codecs import BloscCodec, BloscShuffle, TransposeCodec, ZstdCodec
-from zarr.codecs.numcodecs import Delta
+from zarr.codecs.numcodecs import BitRound, Delta
 from zarr.errors import ZarrUserWarning
 
 from eventsim.errors import FormatError
@@ -28,6 +28,9 @@ from scenes.actors import ActorClass, ActorTable
 __all__ = [
     "RENDER_FORMAT",
     "READABLE_FORMATS",
+    "DEPTH_KEEPBITS",
+    "DEPTH_REL_ERROR",
+    "depth_rel_error",
     "RENDER_NAME",
     "VEHICLE_FIELDS",
     "ACTORS",
@@ -51,9 +54,12 @@ __all__ = [
 
 # Format 2 added the optional ``actors/`` group; a format 1 file reads as one without it. Format 3
 # made ``intensity`` optional (the ``frames`` attribute says whether it is there) and changed codecs
-# (lossless: every format reads as the same arrays).
-RENDER_FORMAT = "eventsim-render/3"
-READABLE_FORMATS = ("eventsim-render/1", "eventsim-render/2", RENDER_FORMAT)
+# (lossless: every format reads as the same arrays). Format 4 stores ``depth`` rounded to
+# DEPTH_KEEPBITS mantissa bits (relative error at most DEPTH_REL_ERROR, the ``depth_rel_error``
+# attribute) and ``rgb`` through a byte delta; every other array as in format 3.
+RENDER_FORMAT = "eventsim-render/4"
+READABLE_FORMATS = ("eventsim-render/1", "eventsim-render/2", "eventsim-render/3", RENDER_FORMAT)
+_FRAMES_FORMATS = ("eventsim-render/3", RENDER_FORMAT)  # the formats with a ``frames`` attribute
 RENDER_NAME = "render.zarr"
 
 VEHICLE_FIELDS = {
@@ -82,9 +88,14 @@ _LABELS_PER_CHUNK = 5
 _VEHICLE_PER_CHUNK = 10_000
 # One second of poses at 1 kHz: 50 actors make 0.8 MB before compression.
 _POSES_PER_CHUNK = 1000
-# numcodecs' delta is outside the zarr 3 specification and zarr says so each time such an array
-# opens; zarr-python reads it with numcodecs, its own dependency (docs/FORMAT.md, "Storage").
+# numcodecs' delta and bitround are outside the zarr 3 specification and zarr says so each time such
+# an array opens; zarr-python reads them with numcodecs, its own dependency (docs/FORMAT.md, "Storage").
 warnings.filterwarnings("ignore", message="Numcodecs codecs are not in the Zarr version 3 specification", category=ZarrUserWarning)
+# Depth keeps 13 of float32's 23 mantissa bits: a value d reads back as d' with |d' - d| <= 2^-14 d
+# (6.1e-5 relative: 6 mm at 100 m), rounded to nearest, so the order of values is kept and any value
+# with at most 13 mantissa bits (integers up to 16384, 1000 m among them) reads back exactly.
+DEPTH_KEEPBITS = 13
+DEPTH_REL_ERROR = 2.0 ** -(DEPTH_KEEPBITS + 1)
 # Every layout below was chosen by measurement on 512x256 renders (perf/bench_storage.py, docs/FORMAT.md).
 # zstd level 1 inside Blosc with byte shuffle: about as fast as writing raw, several times smaller.
 _COMPRESSORS = (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.shuffle),)
@@ -94,18 +105,51 @@ _LAYOUTS: dict[str, dict[str, Any]] = {
     # +-1. On a town-1 drive 2.7x smaller than format 2's layout; decoding costs 37 against 16 ms per chunk.
     "intensity": {"filters": (TransposeCodec(order=(1, 2, 0)), Delta(dtype="|u1")), "compressors": (ZstdCodec(level=1),)},
     # 25 label images a second: zstd's higher levels cost little there and find the repeats a
-    # shuffle cannot (one-byte values); on town 1 23% and 2x smaller than format 2's.
-    "rgb": {"compressors": (ZstdCodec(level=9),)},
+    # shuffle cannot (one-byte values). rgb first takes each byte as its difference from the byte
+    # before it (mod 256): the same pixel's previous channel, or the previous pixel's last; 8% (0-12%)
+    # smaller than zstd 9 alone at the same encoding cost. Colour planes apart, with or without a
+    # delta along the rows (PNG's "Sub"), measured 10-55% larger than this.
+    "rgb": {"filters": (Delta(dtype="|u1"),), "compressors": (ZstdCodec(level=9),)},
     "semantic": {"compressors": (ZstdCodec(level=9),)},
-    # float32: the byte shuffle puts the exponents and high mantissa bytes together; level 3 is 14%
-    # smaller than 1 at a tenth of a second per second of driving, higher levels cost seconds.
-    "depth": {"compressors": (BloscCodec(cname="zstd", clevel=3, shuffle=BloscShuffle.shuffle),)},
+    # float32 rounded to DEPTH_KEEPBITS mantissa bits (numcodecs' BitRound: to nearest, ties to even;
+    # the bits dropped become zeros), then the byte shuffle groups exponents and high mantissa bytes,
+    # and one Blosc block per chunk (4 MiB) lets zstd see all of it: 4.7-13x smaller than format 3's
+    # lossless depth (docs/FORMAT.md, "Storage"). Used only where max_depth_m survives the rounding
+    # exactly (_depth_codecs).
+    "depth": {"filters": (BitRound(keepbits=DEPTH_KEEPBITS),),
+              "compressors": (BloscCodec(cname="zstd", clevel=4, shuffle=BloscShuffle.shuffle, blocksize=4 << 20),)},
     # Poses time-fastest (actor, coordinate, time) and bit-shuffled: a smooth track's high bits
     # repeat from one millisecond to the next, so this is 2.5-3x smaller than the default (0.14
     # against 0.34 MB per second of driving for 50 actors).
     f"{ACTORS}/pose": {"filters": (TransposeCodec(order=(1, 2, 0)),),
                        "compressors": (BloscCodec(cname="zstd", clevel=1, shuffle=BloscShuffle.bitshuffle),)},
 }
+
+# Depth chunk when it cannot be rounded (max_depth_m would not survive it): format 3's lossless layout.
+_LOSSLESS_DEPTH = {"compressors": (BloscCodec(cname="zstd", clevel=3, shuffle=BloscShuffle.shuffle),)}
+
+
+def _survives_rounding(value: float) -> bool:
+    """Whether float32 ``value`` has at most DEPTH_KEEPBITS mantissa bits, so that rounding leaves it exactly as it is."""
+    bits = int(np.array(value, np.float32).view(np.uint32))
+    return bits & ((1 << (23 - DEPTH_KEEPBITS)) - 1) == 0
+
+
+def _depth_codecs(max_depth_m: Any) -> tuple[dict[str, Any], float]:
+    """The depth layout for a render with ``max_depth_m`` (None: not given), and the relative error bound it keeps.
+
+    Rounding is monotonic, so with max_depth_m exactly representable no value at or below it reads
+    above it, and the sky (written as exactly max_depth_m) reads exactly max_depth_m. A max_depth_m
+    with more mantissa bits (333.3, say) would not, so such a render keeps its depth lossless.
+    """
+    if max_depth_m is None or (isinstance(max_depth_m, (int, float)) and _survives_rounding(float(max_depth_m))):
+        return _LAYOUTS["depth"], DEPTH_REL_ERROR
+    return _LOSSLESS_DEPTH, 0.0
+
+
+def depth_rel_error(root: zarr.Group) -> float:
+    """The bound on |stored - rendered| / rendered of the file's depth: its ``depth_rel_error`` attribute, 0 (lossless) before format 4."""
+    return float(root.attrs.get("depth_rel_error", 0.0))
 
 
 def invalid_depth(depth_m: np.ndarray, max_depth_m: float | None = None) -> np.ndarray:
@@ -151,11 +195,11 @@ def render_schema(n_frames: int, n_labels: int, n_vehicle: int, height: int, wid
 
 
 def has_frames(root: zarr.Group) -> bool:
-    """Whether the render kept its gray frames (``intensity``): always before format 3, which records it as ``frames``.
+    """Whether the render kept its gray frames (``intensity``): always before format 3; formats 3 and 4 record it as ``frames``.
 
     Trusts the attribute: :func:`open_render` has checked that the array is there exactly when it says so.
     """
-    return root.attrs.get("format") != RENDER_FORMAT or root.attrs.get("frames") is not False
+    return root.attrs.get("format") not in _FRAMES_FORMATS or root.attrs.get("frames") is not False
 
 
 def weather_preset(attrs: Mapping[str, Any]) -> str | None:
@@ -220,8 +264,13 @@ def _rows_per_chunk(name: str, shape: tuple[int, ...]) -> int:
     return _FRAMES_PER_CHUNK if name == "intensity" else _LABELS_PER_CHUNK
 
 
-def _codecs(name: str) -> dict[str, Any]:
-    """The filters and compressors of array ``name``: its own layout, else Blosc zstd-1 (clocks, vehicle, actor table)."""
+def _codecs(name: str, max_depth_m: Any = None) -> dict[str, Any]:
+    """The filters and compressors of array ``name``: its own layout, else Blosc zstd-1 (clocks, vehicle, actor table).
+
+    ``max_depth_m`` (the render's attribute) decides whether depth is rounded (:func:`_depth_codecs`).
+    """
+    if name == "depth":
+        return _depth_codecs(max_depth_m)[0]
     return _LAYOUTS.get(name, {"compressors": _COMPRESSORS})
 
 
@@ -281,6 +330,11 @@ class _BufferedArray:
             self.written += n
             self.rows = []
 
+    def trim(self) -> None:
+        """Shrink the array to the rows written (call after :meth:`flush`): its length was an upper bound."""
+        self.array.resize((self.written, *self.row_shape))
+        self.length = self.written
+
 
 class RenderWriter:
     """Writes one sequence's ``render.zarr``; use as a context manager.
@@ -293,7 +347,7 @@ class RenderWriter:
     Args:
         path: the final ``.../render.zarr``.
         height, width: image size in pixels.
-        n_frames: intensity frames (render rate x duration).
+        n_frames: intensity frames (render rate x duration); with ``trim_frames`` the most there can be.
         n_labels: rgb/depth/semantic frames (label rate x duration).
         n_vehicle: vehicle states (physics rate x duration).
         attrs: group attributes (town, seed, rates, camera, config...); ``format`` is added here.
@@ -301,13 +355,15 @@ class RenderWriter:
             None writes no ``actors/`` group.
         frames: False writes no ``intensity`` (the events were made as the frames were rendered):
             :meth:`add_frame` then records the frame's time only.
+        trim_frames: ``n_frames`` is an upper bound (adaptive frame timing): :meth:`close` keeps the
+            frames added (``t_us``, ``intensity``) and requires every other array full.
 
     Raises:
         FormatError: ``actors`` breaks the format's rules (:func:`actor_table_problems`).
     """
 
     def __init__(self, path: Path, *, height: int, width: int, n_frames: int, n_labels: int, n_vehicle: int, attrs: dict[str, Any],
-                 actors: ActorTable | None = None, frames: bool = True):
+                 actors: ActorTable | None = None, frames: bool = True, trim_frames: bool = False):
         self.path = Path(path)
         if actors is not None and (problems := actor_table_problems(actors.ids, actors.kind, actors.size_m)):
             raise FormatError(f"{self.path}: " + "; ".join(problems))
@@ -319,14 +375,15 @@ class RenderWriter:
             remove_path(self._tmp)  # a killed run's
             self._tmp.parent.mkdir(parents=True, exist_ok=True)
             root = zarr.open_group(self._tmp, mode="w", zarr_format=3)
-            root.attrs.update({**attrs, "format": RENDER_FORMAT, "frames": frames})
+            max_depth_m = attrs.get("max_depth_m")
+            root.attrs.update({**attrs, "format": RENDER_FORMAT, "frames": frames, "depth_rel_error": _depth_codecs(max_depth_m)[1]})
             root.create_group("vehicle")
             n_actors = None if actors is None else len(actors.ids)
             if actors is not None:
                 root.create_group(ACTORS).attrs.update({"kinds": ACTOR_KINDS})
             for name, (dtype, shape) in render_schema(n_frames, n_labels, n_vehicle, height, width, n_actors, frames=frames).items():
                 chunks = _chunks(name, shape)
-                arr = root.create_array(name, shape=shape, dtype=dtype, chunks=chunks, fill_value=0, **_codecs(name))
+                arr = root.create_array(name, shape=shape, dtype=dtype, chunks=chunks, fill_value=0, **_codecs(name, max_depth_m))
                 self._arrays[name] = _BufferedArray(arr, chunks[0], self.path)
             if actors is not None:
                 self._add_table(actors)
@@ -335,6 +392,7 @@ class RenderWriter:
             raise _os_error_naming(self.path, exc) from exc
         self._root = root
         self._intensity = self._arrays.get("intensity")
+        self._trim_frames = trim_frames
 
     def __enter__(self) -> "RenderWriter":
         return self
@@ -356,7 +414,10 @@ class RenderWriter:
             self._intensity.append(intensity)
 
     def add_label(self, t_us: int, rgb: np.ndarray, depth_m: np.ndarray, semantic: np.ndarray) -> None:
-        """One label frame: rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8."""
+        """One label frame: rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8.
+
+        Depth is stored rounded to DEPTH_KEEPBITS mantissa bits (the file's ``depth_rel_error``).
+        """
         self._arrays["label_t_us"].append(np.int64(t_us))
         self._arrays["rgb"].append(rgb)
         self._arrays["depth"].append(depth_m)
@@ -385,6 +446,10 @@ class RenderWriter:
         """Flush, check completeness, and rename into place."""
         for buf in self._arrays.values():
             buf.flush()
+        if self._trim_frames:  # the frames an adaptive render made (at least one: the converter starts on it)
+            for name in ("t_us", "intensity"):
+                if name in self._arrays and self._arrays["t_us"].written:
+                    self._arrays[name].trim()
         for name, buf in self._arrays.items():
             if buf.written != buf.length:
                 raise FormatError(f"{self._tmp}: {name} has {buf.written} of {buf.length} rows")
@@ -517,8 +582,8 @@ def _validate(root: zarr.Group, path: Path) -> None:
 
 
 def _frames_attr(root: zarr.Group, path: Path, fmt: str) -> bool:
-    """The ``frames`` attribute of a format 3 file (true or false); older formats always kept the frames."""
-    if fmt != RENDER_FORMAT:
+    """The ``frames`` attribute of a format 3 or 4 file (true or false); older formats always kept the frames."""
+    if fmt not in _FRAMES_FORMATS:
         return True
     frames = root.attrs.get("frames")
     if not isinstance(frames, bool):

@@ -7,7 +7,7 @@ import click
 from click.core import ParameterSource
 
 from eventsim.convert.command import CONVERT_OPTIONS, convert_options, pop_convert_config
-from eventsim.render.config import CONDITIONS, RenderConfig
+from eventsim.render.config import ADAPTIVE, ADAPTIVE_DEFAULTS, CONDITIONS, RenderConfig
 
 __all__ = ["render"]
 
@@ -29,6 +29,15 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
     return w, h
 
 
+def _parse_rate(_ctx, _param, value: str) -> int | str:
+    if str(value).strip().lower() == ADAPTIVE:
+        return ADAPTIVE
+    try:
+        return int(value)
+    except ValueError:
+        raise click.BadParameter(f"expected a whole number of Hz such as 500, or {ADAPTIVE!r}, got {value!r}") from None
+
+
 @click.command()
 @click.option("--town", type=int, required=True, help="Town to render: 1, 2, 3 (training) or 5 (validation and test areas).")
 @click.option("--sequences", type=click.IntRange(min=1), default=1, show_default=True, help="Number of sequences (indices up to 9999).")
@@ -40,7 +49,16 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Master seed; each sequence's seed derives from (seed, town, index).")
 @click.option("--resolution", default="512x256", show_default=True, callback=_parse_resolution, help="Image size WIDTHxHEIGHT, each 8 to 4096.")
 @click.option("--hfov", type=float, default=RenderConfig.hfov_deg, show_default=True, help="Horizontal field of view, 10 to 170 degrees.")
-@click.option("--rate", type=int, default=RenderConfig.rate_hz, show_default=True, help="Render rate of the gray frames, Hz; divides the physics rate (1000 Hz).")
+@click.option("--rate", default=str(RenderConfig.rate_hz), show_default=True, callback=_parse_rate, metavar="HZ|adaptive",
+              help=f"Render rate of the gray frames, Hz, dividing the physics rate (1000 Hz); or {ADAPTIVE}: frames where the image "
+                   "changes (--adaptive-bound), labels, vehicle and actors at their fixed rates (README, 'Adaptive frame timing').")
+@click.option("--adaptive-bound", type=float, default=None,
+              help=f"With --rate {ADAPTIVE}: the largest change of log intensity (log units, in (0, 10]) wanted between two frames "
+                   f"at the {ADAPTIVE_DEFAULTS['adaptive_quantile']} quantile of the pixels.  [default: {ADAPTIVE_DEFAULTS['adaptive_bound']}]")
+@click.option("--adaptive-floor", type=float, default=None,
+              help=f"With --rate {ADAPTIVE}: the lowest frame rate, Hz.  [default: {ADAPTIVE_DEFAULTS['adaptive_floor_hz']:g}]")
+@click.option("--adaptive-ceiling", type=float, default=None,
+              help=f"With --rate {ADAPTIVE}: the highest frame rate, Hz, at most the physics rate.  [default: the physics rate, 1000]")
 @click.option("--label-rate", type=int, default=RenderConfig.label_rate_hz, show_default=True, help="Rate of rgb, depth and semantic frames, Hz; divides --rate.")
 @click.option("--view-distance", type=float, default=RenderConfig.view_distance_m, show_default=True, help="Beyond this (m) only geometry imaging at least 3 pixels is drawn (buildings, the far field); 0 draws everything.")
 @click.option("--supersample", type=int, default=RenderConfig.supersample, show_default=True, help="Anti-aliasing: each gray/rgb pixel averages N x N samples, 1 to 4 (1: none); depth and labels stay exact.")
@@ -59,10 +77,11 @@ def _parse_resolution(_ctx, _param, value: str) -> tuple[int, int]:
 @convert_options
 @click.pass_context
 def render(ctx: click.Context, town: int, sequences: int, first: int, seconds: float, lead_in: float, lead_in_spread: float,
-           root: Path, seed: int, resolution: tuple[int, int], hfov: float, rate: int, label_rate: int, view_distance: float,
+           root: Path, seed: int, resolution: tuple[int, int], hfov: float, rate: int | str, adaptive_bound: float | None,
+           adaptive_floor: float | None, adaptive_ceiling: float | None, label_rate: int, view_distance: float,
            supersample: int, shadows: bool, conditions: str, workers: int, overwrite: bool, ray_address: str | None, events: bool,
            keep_frames: bool, **options: Any) -> None:
-    """Render sequences of a town: gray frames at --rate, rgb/depth/semantic at --label-rate, vehicle at 1 kHz; with
+    """Render sequences of a town: gray frames at --rate (or where the image changes), rgb/depth/semantic at --label-rate, vehicle at 1 kHz; with
     --events, their events.h5 too (the event-model options apply only then)."""
     from eventsim.render.dataset import render_dataset  # here: `eventsim --help` loads no zarr
 
@@ -70,7 +89,8 @@ def render(ctx: click.Context, town: int, sequences: int, first: int, seconds: f
     convert_config = pop_convert_config(options)
     width, height = resolution
     config = RenderConfig(seconds=seconds, lead_in_s=lead_in, lead_in_spread_s=lead_in_spread, width=width, height=height,
-                          hfov_deg=hfov, rate_hz=rate, label_rate_hz=label_rate, view_distance_m=view_distance or None,
+                          hfov_deg=hfov, rate_hz=rate, adaptive_bound=adaptive_bound, adaptive_floor_hz=adaptive_floor,
+                          adaptive_ceiling_hz=adaptive_ceiling, label_rate_hz=label_rate, view_distance_m=view_distance or None,
                           supersample=supersample, shadows=shadows, keep_frames=keep_frames or not events, conditions=conditions)
     render_dataset(config, root, town=town, sequences=sequences, first=first, master_seed=seed, workers=workers,
                    overwrite=overwrite, ray_address=ray_address, events=convert_config if events else None)

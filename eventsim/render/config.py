@@ -6,9 +6,11 @@ from typing import Any
 import numpy as np
 
 from eventsim.errors import ConfigError, check_number
+from eventsim.render.frame_clock import DEFAULT_QUANTILE, step_limits
 from scenes.camera import CameraConfig
 
-__all__ = ["RenderConfig", "CONDITIONS", "check_keep_frames", "recorded_render_config", "MAX_SUPERSAMPLE", "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M"]
+__all__ = ["RenderConfig", "CONDITIONS", "ADAPTIVE", "ADAPTIVE_DEFAULTS", "check_keep_frames", "recorded_render_config", "MAX_SUPERSAMPLE",
+           "MAX_SECONDS", "MAX_LEAD_IN_S", "MAX_SIZE_PX", "MAX_DISTANCE_M", "MAX_ADAPTIVE_BOUND"]
 
 # events.h5 stores times as 32-bit microseconds from the first frame (71.6 min): an hour fits.
 MAX_SECONDS = 3600.0
@@ -25,6 +27,21 @@ MAX_SUPERSAMPLE = 4
 MAX_SIZE_PX = 4096
 # Depth range and view distance: 100 km, beyond any town.
 MAX_DISTANCE_M = 100_000.0
+# ``rate_hz`` of a render with adaptive frame timing (eventsim.render.frame_clock).
+ADAPTIVE = "adaptive"
+# Its settings where not given: the bound in log units at the quantile of the pixels, the floor (Hz); the
+# ceiling defaults to the physics rate (a frame at most every step). Measured (docs/PERFORMANCE.md,
+# "Adaptive frame timing"): 0.1 is the largest bound tried that was at least as accurate as 500 Hz on
+# every town; the floor was not varied.
+ADAPTIVE_DEFAULTS = {"adaptive_bound": 0.1, "adaptive_floor_hz": 50.0, "adaptive_quantile": DEFAULT_QUANTILE}
+# The physics rate's own maximum: no frame rate can exceed it.
+MAX_RATE_HZ = 1_000_000
+# A change of 10 log units is 0 to 255 gray and back twice: any larger bound is a typo.
+MAX_ADAPTIVE_BOUND = 10.0
+# The fields used only with adaptive timing (None otherwise).
+ADAPTIVE_FIELDS = ("adaptive_bound", "adaptive_floor_hz", "adaptive_ceiling_hz", "adaptive_quantile")
+_ADAPTIVE_OPTIONS = {"adaptive_bound": "--adaptive-bound", "adaptive_floor_hz": "--adaptive-floor",
+                     "adaptive_ceiling_hz": "--adaptive-ceiling"}  # the command line's names, for messages
 
 
 def _set(config: object, name: str, value: object) -> None:
@@ -38,6 +55,14 @@ class RenderConfig:
     The three clocks are locked to the physics step: frames every ``physics_rate_hz /
     rate_hz`` steps, labels every ``rate_hz / label_rate_hz`` frames, so every label time is a
     frame time and every frame time a vehicle-state time.
+
+    With ``rate_hz`` "adaptive" (ADAPTIVE) the frames come where the image changes
+    (:mod:`eventsim.render.frame_clock`): the next frame when L = log(gray / 255 + 1e-3) has changed
+    by about ``adaptive_bound`` at the ``adaptive_quantile`` of the pixels, at a rate within
+    [``adaptive_floor_hz``, ``adaptive_ceiling_hz``], on the physics steps, with a frame at every
+    label time (labels every ``physics_rate_hz / label_rate_hz`` steps) and at the last step. The
+    adaptive settings are None for a fixed rate, and resolved to their defaults (ADAPTIVE_DEFAULTS,
+    the ceiling the physics rate) for an adaptive one, so the recorded config says how it was made.
     """
 
     seconds: float = 10.0
@@ -51,9 +76,14 @@ class RenderConfig:
     width: int = 512
     height: int = 256
     hfov_deg: float = 90.0
-    rate_hz: int = 500
+    rate_hz: int | str = 500
     label_rate_hz: int = 25
     physics_rate_hz: int = 1000
+    # Adaptive frame timing only (rate_hz "adaptive"; the class docstring): None with a fixed rate.
+    adaptive_bound: float | None = None
+    adaptive_floor_hz: float | None = None
+    adaptive_ceiling_hz: float | None = None
+    adaptive_quantile: float | None = None
     max_depth_m: float = 1000.0
     # Level of detail by size: beyond this distance only geoms imaging at least
     # ``far_pixel_radius`` pixels are drawn (docs/PERFORMANCE.md: the cost of rendering grows
@@ -85,15 +115,13 @@ class RenderConfig:
         check_number("--lead-in-spread", self.lead_in_spread_s, 0, MAX_LEAD_IN_S, unit="s")
         self._set_resolution()
         check_number("--hfov", self.hfov_deg, 10, 170, unit="degrees")
-        _set(self, "physics_rate_hz", check_number("physics_rate_hz", self.physics_rate_hz, 1, 1_000_000, unit="Hz", integer=True))
+        _set(self, "physics_rate_hz", check_number("physics_rate_hz", self.physics_rate_hz, 1, MAX_RATE_HZ, unit="Hz", integer=True))
         if 1_000_000 % self.physics_rate_hz:
             raise ConfigError(f"physics rate must divide 1 MHz (integer microsecond steps), got {self.physics_rate_hz} Hz")
-        _set(self, "rate_hz", check_number("--rate", self.rate_hz, 1, self.physics_rate_hz, unit="Hz", integer=True))
-        if self.physics_rate_hz % self.rate_hz:
-            raise ConfigError(f"--rate must divide the physics rate {self.physics_rate_hz} Hz, got {self.rate_hz}")
-        _set(self, "label_rate_hz", check_number("--label-rate", self.label_rate_hz, 1, self.rate_hz, unit="Hz", integer=True))
-        if self.rate_hz % self.label_rate_hz:
-            raise ConfigError(f"--label-rate must divide --rate {self.rate_hz} Hz, got {self.label_rate_hz}")
+        if self.adaptive:
+            self._set_adaptive()
+        else:
+            self._set_fixed_rate()
         if self.n_labels < 1:
             raise ConfigError(f"--seconds {self.seconds} gives no label frame at {self.label_rate_hz} Hz")
         check_number("max_depth_m", self.max_depth_m, 0, MAX_DISTANCE_M, unit="m", low_open=True)
@@ -112,6 +140,41 @@ class RenderConfig:
                 raise ConfigError(f"{exc} (0 draws everything)") from None
         self.camera()  # the scene's own checks of the camera, which the ranges above satisfy
 
+    def _set_fixed_rate(self) -> None:
+        if isinstance(self.rate_hz, str):
+            raise ConfigError(f"--rate must be a whole number of Hz or {ADAPTIVE!r}, got {self.rate_hz!r}")
+        _set(self, "rate_hz", check_number("--rate", self.rate_hz, 1, self.physics_rate_hz, unit="Hz", integer=True))
+        if self.physics_rate_hz % self.rate_hz:
+            raise ConfigError(f"--rate must divide the physics rate {self.physics_rate_hz} Hz, got {self.rate_hz}")
+        _set(self, "label_rate_hz", check_number("--label-rate", self.label_rate_hz, 1, self.rate_hz, unit="Hz", integer=True))
+        if self.rate_hz % self.label_rate_hz:
+            raise ConfigError(f"--label-rate must divide --rate {self.rate_hz} Hz, got {self.label_rate_hz}")
+        given = [_ADAPTIVE_OPTIONS.get(name, name) for name in ADAPTIVE_FIELDS if getattr(self, name) is not None]
+        if given:
+            raise ConfigError(f"{', '.join(given)}: settings of adaptive frame timing, used only with --rate {ADAPTIVE}; "
+                              f"got --rate {self.rate_hz}: leave them out, or render with --rate {ADAPTIVE}")
+
+    def _set_adaptive(self) -> None:
+        """Resolve and check the adaptive settings: defaults for those not given, then every range."""
+        p = self.physics_rate_hz
+        _set(self, "label_rate_hz", check_number("--label-rate", self.label_rate_hz, 1, p, unit="Hz", integer=True))
+        if p % self.label_rate_hz:
+            raise ConfigError(f"--label-rate must divide the physics rate {p} Hz with --rate {ADAPTIVE} (labels on "
+                              f"physics steps), got {self.label_rate_hz}")
+        for name, value in {**ADAPTIVE_DEFAULTS, "adaptive_ceiling_hz": float(p)}.items():
+            if getattr(self, name) is None:
+                _set(self, name, value)
+        check_number("--adaptive-bound", self.adaptive_bound, 0, MAX_ADAPTIVE_BOUND, unit="log units", low_open=True)
+        ceiling = check_number("--adaptive-ceiling", self.adaptive_ceiling_hz, 0, MAX_RATE_HZ, unit="Hz", low_open=True)
+        if ceiling > p:
+            raise ConfigError(f"--adaptive-ceiling must be at most the physics rate {p} Hz (a frame at most every physics step), "
+                              f"got {ceiling:g} Hz")
+        check_number("--adaptive-floor", self.adaptive_floor_hz, 0, MAX_RATE_HZ, unit="Hz", low_open=True)
+        if self.adaptive_floor_hz > self.adaptive_ceiling_hz:
+            raise ConfigError(f"--adaptive-floor {self.adaptive_floor_hz:g} Hz is above --adaptive-ceiling "
+                              f"{self.adaptive_ceiling_hz:g} Hz: the floor is the lowest frame rate, the ceiling the highest")
+        check_number("adaptive_quantile", self.adaptive_quantile, 0, 1, low_open=True)
+
     def _set_resolution(self) -> None:
         message = f"--resolution must be WIDTHxHEIGHT, each a whole number in [8, {MAX_SIZE_PX}], got {self.width}x{self.height}"
         for name in ("width", "height"):
@@ -126,16 +189,48 @@ class RenderConfig:
         return CameraConfig(width=self.width, height=self.height, hfov_deg=self.hfov_deg)
 
     @property
+    def adaptive(self) -> bool:
+        """Whether the frames come where the image changes (rate_hz "adaptive") rather than at a fixed rate."""
+        return self.rate_hz == ADAPTIVE
+
+    @property
     def step_us(self) -> int:
         return 1_000_000 // self.physics_rate_hz
 
     @property
     def steps_per_frame(self) -> int:
+        """Physics steps per frame of a fixed rate (adaptive timing has none: frame_step_limits)."""
+        self._require_fixed("steps_per_frame")
         return self.physics_rate_hz // self.rate_hz
 
     @property
     def frames_per_label(self) -> int:
+        self._require_fixed("frames_per_label")
         return self.rate_hz // self.label_rate_hz
+
+    def _require_adaptive(self, name: str) -> None:
+        if not self.adaptive:
+            raise ConfigError(f"{name} is a property of adaptive frame timing; this config has --rate {self.rate_hz}")
+
+    def _require_fixed(self, name: str) -> None:
+        if self.adaptive:
+            raise ConfigError(f"{name} is a property of a fixed frame rate; this config has --rate {ADAPTIVE}")
+
+    @property
+    def steps_per_label(self) -> int:
+        """Physics steps from one label frame to the next (both timings)."""
+        return self.physics_rate_hz // self.label_rate_hz
+
+    @property
+    def frame_step_limits(self) -> tuple[int, int]:
+        """Adaptive timing: (fewest, most) physics steps between two frames (frame_clock.step_limits)."""
+        self._require_adaptive("frame_step_limits")
+        return step_limits(self.physics_rate_hz, self.adaptive_floor_hz, self.adaptive_ceiling_hz)
+
+    @property
+    def last_frame_step(self) -> int:
+        """The physics step of the last frame: of a fixed rate the last on its grid, of adaptive timing the last step."""
+        return self.n_vehicle - 1 if self.adaptive else (self.n_frames - 1) * self.steps_per_frame
 
     @property
     def n_vehicle(self) -> int:
@@ -158,11 +253,19 @@ class RenderConfig:
 
     @property
     def n_frames(self) -> int:
+        """Frames of a fixed rate; with adaptive timing the most there can be (the render writes those it makes).
+
+        Adaptive: between two forced frames (labels, the last step) at most one frame per ``fewest``
+        steps, so (n_vehicle - 1) // fewest + 1 plus one per label and the last: never more than one per step.
+        """
+        if self.adaptive:
+            return min(self.n_vehicle, (self.n_vehicle - 1) // self.frame_step_limits[0] + self.n_labels + 2)
         return -(-self.n_vehicle // self.steps_per_frame)
 
     @property
     def n_labels(self) -> int:
-        return -(-self.n_frames // self.frames_per_label)
+        # ceil(ceil(n / spf) / fpl) = ceil(n / (spf * fpl)): the same for both timings
+        return -(-self.n_vehicle // self.steps_per_label)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -179,9 +282,10 @@ class RenderConfig:
 def recorded_render_config(d: dict[str, Any]) -> dict[str, Any]:
     """A recorded render config (render.zarr's ``config`` attribute, dataset.json's ``configs.render``)
     with the value a field had before it existed: ``keep_frames`` True, since every earlier render kept
-    its frames; ``conditions`` "drawn", since earlier renders left them to the seed. Comparing through
-    this keeps files written before the field up to date."""
-    return {"keep_frames": True, "conditions": "drawn", **d}
+    its frames; ``conditions`` "drawn", since earlier renders left them to the seed; the adaptive
+    settings None, since earlier renders had a fixed rate. Comparing through this keeps files written
+    before the field up to date."""
+    return {"keep_frames": True, "conditions": "drawn", **dict.fromkeys(ADAPTIVE_FIELDS), **d}
 
 
 def check_keep_frames(config: RenderConfig, fused: bool) -> None:

@@ -29,11 +29,12 @@ from eventsim.formats.manifest import file_digest, sequence_key  # noqa: E402
 from eventsim.formats.render_zarr import RENDER_NAME, RenderWriter, gray_of_rgb  # noqa: E402
 from eventsim.parallel import Progress  # noqa: E402
 from eventsim.render.config import RenderConfig, check_keep_frames  # noqa: E402
+from eventsim.render.frame_clock import LOG_EPS, MAX_GROWTH, AdaptiveClock, FixedClock  # noqa: E402
 from eventsim.render.renderer import CameraRenderer  # noqa: E402
 from eventsim.seeds import STAGE_CONVERT, sequence_seed  # noqa: E402
 from scenes.config import MAX_STILL_REDRAWS, is_still, sequence_preset, still_allowed  # noqa: E402
 
-__all__ = ["render_sequence", "sequence_attrs", "camera_renderer", "weather_fog"]
+__all__ = ["render_sequence", "start_drive", "sequence_attrs", "camera_renderer", "weather_fog", "frame_clock", "frame_timing_attrs"]
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +74,26 @@ def sequence_attrs(*, town: int, index: int, master_seed: int, seed: int, split:
         "mujoco_version": mujoco.__version__,
         "machine": platform.machine(),
         "config": config.to_dict(),
+        **({"frame_timing": frame_timing_attrs(config)} if config.adaptive else {}),
     }
+
+
+def frame_timing_attrs(config: RenderConfig) -> dict[str, Any]:
+    """The ``frame_timing`` attribute of an adaptive render: its settings and the rule's constants (frame_clock)."""
+    fewest, most = config.frame_step_limits
+    return {"rate": config.rate_hz, "bound_log": config.adaptive_bound, "quantile": config.adaptive_quantile,
+            "floor_hz": config.adaptive_floor_hz, "ceiling_hz": config.adaptive_ceiling_hz, "fewest_steps": fewest,
+            "most_steps": most, "steps_per_label": config.steps_per_label, "log_eps": LOG_EPS, "max_growth": MAX_GROWTH,
+            "measure": "quantile over pixels of |L_k - L_(k-1)| / dt, L = log(gray / 255 + log_eps)"}
+
+
+def frame_clock(config: RenderConfig) -> FixedClock | AdaptiveClock:
+    """The frame steps of a render with ``config``: its fixed rate, or adaptive timing (eventsim.render.frame_clock)."""
+    if not config.adaptive:
+        return FixedClock(config.steps_per_frame, config.last_frame_step)
+    fewest, most = config.frame_step_limits
+    return AdaptiveClock(bound=config.adaptive_bound, fewest=fewest, most=most, steps_per_label=config.steps_per_label,
+                         last_step=config.last_frame_step, quantile=config.adaptive_quantile)
 
 
 def weather_fog(weather: dict) -> bool:
@@ -139,6 +159,26 @@ class _FusedEvents:
             self._converter.abort()
 
 
+def start_drive(*, town: int, index: int, master_seed: int, cfg: RenderConfig, draw: int = 0) -> tuple:
+    """Sequence ``index`` of ``town`` up to its first frame: the scene built, the ego car driven through its lead-in.
+
+    Returns (scene, model, data, driver, lead-in steps). What :func:`render_sequence` renders from;
+    a measurement that renders the same drive otherwise (perf/adaptive_timing.py) starts here too.
+    """
+    seed = sequence_seed(master_seed, town, index)
+    preset = sequence_preset(master_seed, town, index) if cfg.conditions == "balanced" else None
+    scene = scenes.build_scene(town, seed=seed, camera=cfg.camera(), split=scenes.town_split(town, index), preset=preset)
+    model = scene.compile()
+    model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
+    data = mujoco.MjData(model)
+    driver = scene.make_driver(model, data, np.random.default_rng(seed))
+    driver.reset()
+    lead_in = cfg.lead_in_steps(seed, draw)
+    for _ in range(lead_in):
+        driver.step()
+    return scene, model, data, driver, lead_in
+
+
 class _StillClip(Exception):
     """Raised inside the writers' blocks to discard a still clip that its slot does not allow."""
 
@@ -185,31 +225,23 @@ def _render_clip(*, root: str, town: int, index: int, master_seed: int, cfg: Ren
     behind) if ``discard_still`` and the ego car never moves in the clip."""
     seed = sequence_seed(master_seed, town, index)
     split = scenes.town_split(town, index)
-    camera = cfg.camera()
-    preset = sequence_preset(master_seed, town, index) if cfg.conditions == "balanced" else None
-    scene = scenes.build_scene(town, seed=seed, camera=camera, split=split, preset=preset)
-    model = scene.compile()
-    model.opt.timestep = 1.0 / cfg.physics_rate_hz  # the vehicle clock is the physics clock
-    data = mujoco.MjData(model)
-    driver = scene.make_driver(model, data, np.random.default_rng(seed))
-    driver.reset()
-    lead_in = cfg.lead_in_steps(seed, draw)
-    for _ in range(lead_in):
-        driver.step()
-
+    scene, model, data, driver, lead_in = start_drive(town=town, index=index, master_seed=master_seed, cfg=cfg, draw=draw)
     out = Path(root) / sequence_key(town, index) / RENDER_NAME
     fused = None if events is None else _FusedEvents(
         out.parent, events, seed=sequence_seed(master_seed, town, index, stage=STAGE_CONVERT),
-        t_end_us=(cfg.n_frames - 1) * cfg.steps_per_frame * cfg.step_us, extra_attrs={"town": town, "sequence": index}, where=str(out))
+        t_end_us=cfg.last_frame_step * cfg.step_us, extra_attrs={"town": town, "sequence": index}, where=str(out))
     speeds = []
+    clock = frame_clock(cfg)
     try:
         with camera_renderer(model, cfg, scene.weather) as renderer:
             attrs = sequence_attrs(town=town, index=index, master_seed=master_seed, seed=seed, split=split,
                                    config=cfg, model=model, renderer=renderer, scene=scene, lead_in_steps=lead_in, draw=draw)
             # the converter inside the writer's block: on an error its partial file goes before the writer removes its folders
+            # adaptive timing: n_frames is the most there can be, and the writer keeps those added
             with RenderWriter(out, height=cfg.height, width=cfg.width, n_frames=cfg.n_frames, n_labels=cfg.n_labels,
-                              n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors(), frames=cfg.keep_frames) as writer, \
-                    fused or nullcontext():
+                              n_vehicle=cfg.n_vehicle, attrs=attrs, actors=driver.actors(), frames=cfg.keep_frames,
+                              trim_frames=cfg.adaptive) as writer, fused or nullcontext():
+                rendered = 0
                 for step in range(cfg.n_vehicle):
                     if step:
                         driver.step()
@@ -218,10 +250,10 @@ def _render_clip(*, root: str, town: int, index: int, master_seed: int, cfg: Ren
                     speeds.append(state["speed"])
                     writer.add_vehicle(t_us, state)
                     writer.add_actors(driver.actor_poses())
-                    if step % cfg.steps_per_frame:
+                    if step != clock.next_step:
                         continue
                     driver.sync_visuals()  # mocap bodies and lamps are moved only for a render
-                    if (step // cfg.steps_per_frame) % cfg.frames_per_label == 0:
+                    if step % cfg.steps_per_label == 0:
                         rgb, depth, semantic = renderer.labels(data)
                         writer.add_label(t_us, rgb, depth, semantic)
                         gray = gray_of_rgb(rgb)
@@ -230,8 +262,12 @@ def _render_clip(*, root: str, town: int, index: int, master_seed: int, cfg: Ren
                     writer.add_frame(t_us, gray)
                     if fused is not None:
                         fused.add(t_us, gray)
+                    clock.rendered(step, gray)
+                    rendered += 1
                     if progress is not None:
                         progress(1)
+                if progress is not None and rendered < cfg.n_frames:  # adaptive: the frames it did not need
+                    progress(cfg.n_frames - rendered)
                 if discard_still and is_still(np.array(speeds)):
                     raise _StillClip  # leaves both writers' blocks through their abort paths
         if fused is not None:  # render.zarr is complete and in place: its digest is what the events come from

@@ -51,7 +51,10 @@ def sequence_info(ref: SequenceRef) -> dict[str, Any]:
     attrs = dict(root.attrs)
     rate = attrs["render_rate_hz"]
     n_frames = root["t_us"].shape[0]
-    duration_s = n_frames / rate
+    if isinstance(rate, str):  # "adaptive": frames where the image changes; the vehicle clock covers the sequence
+        duration_s = root["vehicle/t_us"].shape[0] / attrs["physics_rate_hz"]
+    else:
+        duration_s = n_frames / rate
     max_depth = float(attrs.get("max_depth_m", 1000.0))
     stats = _label_stats(root, max_depth)
     classes = {int(k): v for k, v in attrs.get("classes", {}).items()}
@@ -151,6 +154,14 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
     return f"{n:,} events ({rate / 1e6:.3g} Mev/s)"
 
 
+def _fmt_rate(s: dict[str, Any]) -> str:
+    rate = s["render_rate_hz"]
+    if not isinstance(rate, str):
+        return f"{rate} Hz"
+    mean = f", mean {s['frames'] / s['duration_s']:.0f} Hz" if s["duration_s"] else ""
+    return f"{rate}{mean}"  # adaptive frame timing
+
+
 def _fmt_stops(s: dict[str, Any]) -> str:
     if s["still"] is None:
         return "no vehicle data"
@@ -178,7 +189,7 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
         lines.append(
             f"  {s['key']} [{s['split']}] {s['preset'] or 'unknown'}, {_fmt_stops(s)}, "
-            f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {s['render_rate_hz']} Hz"
+            f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {_fmt_rate(s)}"
             f"{'' if s['frames_kept'] else ' (not kept)'}, "
             f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "
             f"(far {100 * s['far_fraction']:.0f}%), {top}"

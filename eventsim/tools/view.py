@@ -71,6 +71,11 @@ def _partial(path: Path) -> Path:
     return path.with_name(f".{path.stem}.partial{path.suffix}")
 
 
+def _rate_text(rate: Any) -> str:
+    """The render rate attribute as words: "500 Hz", or "adaptive" (frames where the image changes)."""
+    return rate if isinstance(rate, str) else f"{rate} Hz"
+
+
 def _auto_scale(height: int) -> int:
     return max(1, -(-192 // height))
 
@@ -145,7 +150,7 @@ def make_preview(ref: SequenceRef, out_prefix: Path, *, window_ms: float | None 
         weather = attrs.get("weather")
         weather = weather.get("name", weather.get("preset", "")) if isinstance(weather, dict) else weather
         title = _caption(np.zeros((0, sheet[0].shape[1], 3), np.uint8),
-                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {n_frames} frames @ {attrs['render_rate_hz']} Hz, weather {weather}")])
+                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {n_frames} frames @ {_rate_text(attrs['render_rate_hz'])}, weather {weather}")])
         if not cv2.imwrite(str(_partial(sheet_path)), cv2.cvtColor(np.concatenate([title, *sheet], axis=0), cv2.COLOR_RGB2BGR)):
             raise ConfigError(f"{sheet_path}: OpenCV could not write the contact sheet (a full disk?); choose another folder with --out")
         os.replace(_partial(video_path), video_path)
