@@ -6,6 +6,31 @@ import numpy as np
 from scenes import SemanticClass
 
 
+def scene_spec(*, far_m: float = 2500.0, headlight: bool = True, offscreen: tuple[int, int] | None = None) -> mujoco.MjSpec:
+    """The settings every test scene shares: one user value per geom (its class), metre clip planes
+    (0.1 m to ``far_m``), no multisampling, the headlight on or off; ``offscreen`` (width, height)
+    at least 640 x 480 when given."""
+    spec = mujoco.MjSpec()
+    spec.nuser_geom = 1
+    spec.stat.extent = 100.0
+    spec.visual.map.znear = 0.1 / 100.0
+    spec.visual.map.zfar = far_m / 100.0
+    if offscreen is not None:
+        spec.visual.global_.offwidth = max(offscreen[0], 640)
+        spec.visual.global_.offheight = max(offscreen[1], 480)
+    spec.visual.quality.offsamples = 0
+    spec.visual.headlight.active = int(headlight)
+    return spec
+
+
+def add_forward_camera(spec: mujoco.MjSpec, *, fovy: float, height_m: float = 0.0, tilt: float = 0.0) -> None:
+    """Camera "cam" at ``height_m`` over the origin looking along +x with +z up (camera x axis = world
+    -y, camera y axis = world +z), its up axis leaning ``tilt`` towards +x (so it looks down)."""
+    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, height_m], fovy=fovy)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = [0, -1, 0, tilt, 0, 1]
+
+
 def wall_scene(*, distance_m: float, width: int = 64, height: int = 32, hfov_deg: float = 90.0, far_m: float = 2500.0,
                wall_class: int = SemanticClass.BUILDING, extra_spheres: tuple = ()) -> tuple[mujoco.MjModel, np.ndarray]:
     """A camera at the origin looking along +x at a fronto-parallel wall ``distance_m`` away.
@@ -14,15 +39,7 @@ def wall_scene(*, distance_m: float, width: int = 64, height: int = 32, hfov_deg
     ``distance_m`` is None (then only the sky and the spheres). ``extra_spheres`` holds
     (x, y, z, radius, class) tuples. Returns the model and the class of every geom.
     """
-    spec = mujoco.MjSpec()
-    spec.nuser_geom = 1
-    spec.stat.extent = 100.0
-    spec.visual.map.znear = 0.1 / 100.0
-    spec.visual.map.zfar = far_m / 100.0
-    spec.visual.global_.offwidth = max(width, 640)
-    spec.visual.global_.offheight = max(height, 480)
-    spec.visual.quality.offsamples = 0
-    spec.visual.headlight.active = 1
+    spec = scene_spec(far_m=far_m, offscreen=(width, height))
     classes = []
     if distance_m is not None:
         half = 4.0 * distance_m
@@ -33,11 +50,7 @@ def wall_scene(*, distance_m: float, width: int = 64, height: int = 32, hfov_deg
         spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=[x, y, z], size=[r, 0, 0], rgba=[0.2, 0.7, 0.2, 1],
                                 userdata=[cls])
         classes.append(cls)
-    fovy = 2 * np.degrees(np.arctan(np.tan(np.radians(hfov_deg) / 2) * height / width))
-    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 0], fovy=fovy)
-    # Look along +x with +z up: camera x axis = world -y, camera y axis = world +z.
-    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-    cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
+    add_forward_camera(spec, fovy=2 * np.degrees(np.arctan(np.tan(np.radians(hfov_deg) / 2) * height / width)))
     model = spec.compile()
     return model, np.array(classes, dtype=np.uint8)
 
@@ -55,15 +68,7 @@ def bar_scene(*, distance_m: float = 4.0, width: int = 64, height: int = 16, hfo
     subsamples) and no larger than the view needs (triangles reaching far outside the view
     rasterise with cracks on llvmpipe). Headlight only, no specular light: each surface images as one gray.
     """
-    spec = mujoco.MjSpec()
-    spec.nuser_geom = 1
-    spec.stat.extent = 100.0
-    spec.visual.map.znear = 0.1 / 100.0
-    spec.visual.map.zfar = 2500.0 / 100.0
-    spec.visual.global_.offwidth = max(4 * width, 640)
-    spec.visual.global_.offheight = max(4 * height, 480)
-    spec.visual.quality.offsamples = 0
-    spec.visual.headlight.active = 1
+    spec = scene_spec(offscreen=(4 * width, 4 * height))
     spec.visual.headlight.ambient = [0.3, 0.3, 0.3]
     spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
@@ -75,9 +80,6 @@ def bar_scene(*, distance_m: float = 4.0, width: int = 64, height: int = 16, hfo
     for (lo, gray), hi in zip(steps, offsets[1:]):
         bar.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[distance_m - 0.01, (lo + hi) / 2, 0], size=[2e-5, (hi - lo) / 2, half],
                      rgba=[gray, gray, gray, 1], userdata=[SemanticClass.VEHICLE])
-    fovy = 2 * np.degrees(np.arctan(np.tan(np.radians(hfov_deg) / 2) * height / width))
-    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 0], fovy=fovy)
-    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-    cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
+    add_forward_camera(spec, fovy=2 * np.degrees(np.arctan(np.tan(np.radians(hfov_deg) / 2) * height / width)))
     model = spec.compile()
     return model, np.array([SemanticClass.BUILDING] + [SemanticClass.VEHICLE] * len(steps), dtype=np.uint8)

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 from conftest import needs_gl
-from render_scenes import wall_scene
+from render_scenes import add_forward_camera, scene_spec, wall_scene
 
 from eventsim.errors import ConfigError
 from eventsim.render.renderer import CameraRenderer, box_mean, gray_of_rgb
@@ -177,13 +177,7 @@ def _order_scene():
     pair up in the air (the sort swaps it: its second box has the nearer centre), one pair in the
     road layer (kept in model order). Returns the model and the class of every geom.
     """
-    spec = mujoco.MjSpec()
-    spec.nuser_geom = 1
-    spec.stat.extent = 100.0
-    spec.visual.map.znear = 0.1 / 100.0
-    spec.visual.map.zfar = 2500.0 / 100.0
-    spec.visual.quality.offsamples = 0
-    spec.visual.headlight.active = 1
+    spec = scene_spec()
     box, sphere = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE
     geoms = [
         (box, (61.0, 0.0, 0.0), (1.0, 200.0, 100.0), (0.8, 0.3, 0.3), C.BUILDING),
@@ -199,9 +193,7 @@ def _order_scene():
     ]
     for kind, pos, size, rgb, cls in geoms:
         spec.worldbody.add_geom(type=kind, pos=list(pos), size=list(size), rgba=[*rgb, 1.0], userdata=[cls])
-    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 1.5], fovy=50.0)
-    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-    cam.alt.xyaxes = [0, -1, 0, 0, 0, 1]
+    add_forward_camera(spec, fovy=50.0, height_m=1.5)
     return spec.compile(), np.array([g[-1] for g in geoms], dtype=np.uint8)
 
 
@@ -245,15 +237,9 @@ def test_front_to_back_order_changes_no_pixel_but_at_exact_ties_and_labels_stay_
 
 def _ground_scene(texrepeat, texuniform):
     """A textured infinite ground plane under haze and a skybox, a box standing on it, one sun."""
-    spec = mujoco.MjSpec()
-    spec.nuser_geom = 1
-    spec.stat.extent = 100.0
-    spec.visual.map.znear = 0.1 / 100.0
-    spec.visual.map.zfar = 2500.0 / 100.0
+    spec = scene_spec(headlight=False)
     spec.visual.map.haze = 0.3
     spec.visual.rgba.haze = [0.8, 0.8, 0.85, 1.0]
-    spec.visual.quality.offsamples = 0
-    spec.visual.headlight.active = 0
     spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                      rgb1=[0.3, 0.5, 0.8], rgb2=[0.9, 0.9, 0.9], width=64, height=384)
     spec.add_texture(name="checker", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
@@ -265,9 +251,7 @@ def _ground_scene(texrepeat, texuniform):
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], material="grass", userdata=[C.TERRAIN])
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[25.0, 3.0, 2.0], size=[2.0, 2.0, 2.0], rgba=[0.7, 0.2, 0.2, 1],
                             userdata=[C.BUILDING])
-    cam = spec.worldbody.add_camera(name="cam", pos=[0, 0, 1.5], fovy=50.0)
-    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
-    cam.alt.xyaxes = [0, -1, 0, 0.15, 0, 1]  # looking along +x, tilted down to see ground, horizon and sky
+    add_forward_camera(spec, fovy=50.0, height_m=1.5, tilt=0.15)  # tilted down: ground, horizon and sky in view
     return spec.compile(), np.array([C.TERRAIN, C.BUILDING], dtype=np.uint8)
 
 
