@@ -154,12 +154,13 @@ def _fmt_events(n: int | None, rate: float | None) -> str:
     return f"{n:,} events ({rate / 1e6:.3g} Mev/s)"
 
 
-def _fmt_rate(s: dict[str, Any]) -> str:
-    rate = s["render_rate_hz"]
+def rate_text(rate: Any, frames: int | None = None, duration_s: float | None = None) -> str:
+    """A render's ``render_rate_hz`` in words: "500 Hz", or "adaptive" (frame timing), with its mean rate
+    when ``frames`` and ``duration_s`` are given."""
     if not isinstance(rate, str):
         return f"{rate} Hz"
-    mean = f", mean {s['frames'] / s['duration_s']:.0f} Hz" if s["duration_s"] else ""
-    return f"{rate}{mean}"  # adaptive frame timing
+    mean = f", mean {frames / duration_s:.0f} Hz" if frames is not None and duration_s else ""
+    return f"{rate}{mean}"
 
 
 def _fmt_stops(s: dict[str, Any]) -> str:
@@ -189,7 +190,7 @@ def format_info(info: dict[str, Any], *, classes: int = 4) -> str:
         top = ", ".join(f"{k} {100 * v:.0f}%" for k, v in list(s["class_histogram"].items())[:classes])
         lines.append(
             f"  {s['key']} [{s['split']}] {s['preset'] or 'unknown'}, {_fmt_stops(s)}, "
-            f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {_fmt_rate(s)}"
+            f"{s['resolution']} {s['duration_s']:.2f} s, {s['frames']} frames @ {rate_text(s['render_rate_hz'], s['frames'], s['duration_s'])}"
             f"{'' if s['frames_kept'] else ' (not kept)'}, "
             f"{s['labels']} labels, {_fmt_events(s['events'], s['event_rate_hz'])}{thr}, {dr} "
             f"(far {100 * s['far_fraction']:.0f}%), {top}"

@@ -16,8 +16,9 @@ import cv2
 import numpy as np
 
 from eventsim.errors import ConfigError
-from eventsim.formats.render_zarr import label_gray, open_render
+from eventsim.formats.render_zarr import label_gray, open_render, weather_preset
 from eventsim.tools.dataset import SequenceRef
+from eventsim.tools.info import rate_text
 from eventsim.viz import colorize_depth, colorize_semantic, side_by_side
 
 __all__ = ["events_image", "preview_frame", "make_preview"]
@@ -69,11 +70,6 @@ def preview_frame(
 def _partial(path: Path) -> Path:
     """Where ``path`` is written before it is complete: hidden, same suffix (OpenCV picks the format by it)."""
     return path.with_name(f".{path.stem}.partial{path.suffix}")
-
-
-def _rate_text(rate: Any) -> str:
-    """The render rate attribute as words: "500 Hz", or "adaptive" (frames where the image changes)."""
-    return rate if isinstance(rate, str) else f"{rate} Hz"
 
 
 def _auto_scale(height: int) -> int:
@@ -147,10 +143,9 @@ def make_preview(ref: SequenceRef, out_prefix: Path, *, window_ms: float | None 
                 writer.release()
             if reader is not None:
                 reader.close()
-        weather = attrs.get("weather")
-        weather = weather.get("name", weather.get("preset", "")) if isinstance(weather, dict) else weather
+        weather = weather_preset(attrs) or ""
         title = _caption(np.zeros((0, sheet[0].shape[1], 3), np.uint8),
-                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {n_frames} frames @ {_rate_text(attrs['render_rate_hz'])}, weather {weather}")])
+                         [(0, f"{ref.key}  [{ref.split}]  {w}x{h}, {n_frames} frames @ {rate_text(attrs['render_rate_hz'])}, weather {weather}")])
         if not cv2.imwrite(str(_partial(sheet_path)), cv2.cvtColor(np.concatenate([title, *sheet], axis=0), cv2.COLOR_RGB2BGR)):
             raise ConfigError(f"{sheet_path}: OpenCV could not write the contact sheet (a full disk?); choose another folder with --out")
         os.replace(_partial(video_path), video_path)
