@@ -131,6 +131,11 @@ class Profile:
     # normalised log depth (the best constant under the loss), so the scale starts right
     # (ramnet.decoder.Decoder.start_at; README, "Training schedule")
     start_at_mean_depth: bool = False
+    # before each validation, the prediction's overall offset (the bias before its sigmoid) is set to
+    # the one that minimises the training loss on this many training samples (full frames, no flip),
+    # the rest of the net fixed: the one direction the loss barely weighs and batch-2 steps push
+    # around (:func:`benchmark.train.fit_offset`; README, "Training schedule"). 0: never, as released.
+    offset_fit_samples: int = 0
     # the multi-scale gradient term: weight 0.25 (released config "grad_loss"), reduced over the batch
     # by "sum" as the released model/loss.py or by "mean" as the paper's Eq. 7-8 (grad_weight_per_image)
     grad_weight: float = 0.25
@@ -180,8 +185,9 @@ class Profile:
         for name, allowed in (("grad_batch", GRAD_BATCH), ("precision", PRECISIONS), ("select_on", SELECT_ON)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"Profile.{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        if self.loader_workers < 0:
-            raise ValueError(f"Profile.loader_workers must be >= 0, got {self.loader_workers}")
+        for name in ("loader_workers", "offset_fit_samples"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"Profile.{name} must be >= 0, got {getattr(self, name)}")
         if self.threads < 1 or self.train_workers < 1:
             raise ValueError(f"Profile.threads and train_workers must be >= 1, got {self.threads}, {self.train_workers}")
         problem = self.unfit(width=self.data.width, height=self.data.height,
@@ -273,6 +279,9 @@ PROFILES: dict[str, Profile] = {
         # measured (README, Training schedule): at this length the overall scale swings from checkpoint to
         # checkpoint (median depth ratio 0.5-3) while the layout holds; the loss barely sees it, abs rel does
         select_on="abs_rel",
+        # measured (README, Training schedule): the offset fitted on 20 training samples before each validation held
+        # the validation scale at 1.1-1.3 where it swung 0.7-2.5 (I, RAM Net, E+I on the validation recordings)
+        offset_fit_samples=20,
         threads=1,
         train_workers=2,
         notes="Sized for 60 min on a 2-core CPU (README, Benchmark): base 8 instead of 32, 160x80 renders at 250 Hz with 64x128 crops, "
@@ -280,7 +289,8 @@ PROFILES: dict[str, Profile] = {
               "300 iterations, two seeds, two trainings at once with one thread each, overlapping training samples (step 1 "
               "package), validation samples every 9 packages, SI loss lambda 0.5 (Eigen et al.'s training value; the paper's 1 "
               "leaves the absolute scale untrained at this length), the prediction started at the training labels' mean depth and "
-              "the checkpoint selected on validation abs rel (the overall scale swings from checkpoint to checkpoint at this length).",
+              "the checkpoint selected on validation abs rel with the prediction's overall offset fitted on 20 training samples before each "
+              "validation (the overall scale swings from checkpoint to checkpoint at this length).",
     ),
     "smoke": Profile(
         name="smoke",

@@ -41,6 +41,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
+from copy import deepcopy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Union
@@ -366,6 +367,80 @@ def validation_scores(model: torch.nn.Module, ds: SequenceDataset, indices: list
     return scores
 
 
+def _supervised(model: torch.nn.Module, predictions: torch.Tensor) -> torch.Tensor:
+    """The predictions the loss sees: each package's last ``num_supervised_steps`` steps, (N, L, S', 1, H, W)."""
+    return predictions[:, :, -model.num_supervised_steps:]
+
+
+def best_offset(logits: torch.Tensor, batch: dict[str, torch.Tensor], si_lambda: float, grad_weight: float,
+                bound: float = 4.0, steps: int = 30) -> float:
+    """The offset d that minimises the training loss of ``sigmoid(logits + d)`` on ``batch``: bisection on the
+    loss's derivative in d over [-bound, bound] (the loss is smooth and, in d, has one minimum there).
+
+    ``logits``: (N, L, S, 1, H, W), the supervised predictions before their sigmoid.
+    """
+    def slope(d: float) -> float:
+        offset = torch.tensor(d, dtype=logits.dtype, requires_grad=True)
+        predictions = torch.sigmoid(logits + offset)
+        loss = ramnet.sequence_loss(predictions, batch["depth"], batch["valid"], num_supervised_steps=logits.shape[2],
+                                    grad_weight=grad_weight, n_lambda=si_lambda)
+        (grad,) = torch.autograd.grad(loss, offset)
+        return float(grad)
+
+    low, high = -bound, bound
+    if slope(low) >= 0:
+        return low
+    if slope(high) <= 0:
+        return high
+    for _ in range(steps):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if slope(middle) < 0 else (low, middle)
+    return 0.5 * (low + high)
+
+
+def offset_samples(profile: Profile, data_root: Path, event_input: str, seed: int) -> tuple[Optional[SequenceDataset], list[int]]:
+    """The training samples :func:`calibrated` fits the offset on: ``Profile.offset_fit_samples`` of them,
+    evenly spread over the training split (full frames, no flip); (None, []) where the profile fits none."""
+    if not profile.offset_fit_samples:
+        return None, []
+    ds = SequenceDataset(data_root, "train", step=profile.step, crop_size=None, hflip=False,
+                         sequence_length=profile.sequence_length, event_input=event_input, seed=seed)
+    return ds, validation_indices(len(ds), profile.offset_fit_samples)
+
+
+@torch.no_grad()
+def calibrated(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], profile: Profile,
+               device: torch.device) -> tuple[torch.nn.Module, float]:
+    """A copy of ``model`` whose prediction's bias (``Decoder.shift``) is moved by the offset that minimises the
+    training loss on the samples ``indices`` of ``ds`` over the pixels the metrics score (below the max depth),
+    the rest of the net fixed; and that offset. ``model`` is left as it was (training goes on from it).
+
+    Why: the loss weighs an error of the overall scale little (a factor 2 in depth costs a fifth of it at
+    lambda 0.5), so with small batches each step pushes the prediction's overall offset towards its own
+    crops' depths, and it wanders from checkpoint to checkpoint while the layout holds; one parameter solved
+    on many samples at once holds it (docs/benchmark/diagnosis.md). The sky is left out: labelled at the
+    max depth, where the sigmoid saturates, it is predicted short by a net this young and would pull
+    the offset, and with it every scored pixel, too far.
+    """
+    model.eval()
+    logits, depth, valid = [], [], []
+    batches = _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device)
+    for batch in batches:
+        batch = _to(batch, device)
+        with autocast(device, profile.precision):
+            predictions = _supervised(model, run_model(model, batch)).float()
+        logits.append(torch.logit(predictions, eps=1e-6))
+        depth.append(batch["depth"])
+        valid.append(batch["valid"] & (batch["depth"] < 1.0))  # normalised log depth 1: the max depth, the sky
+    model.train()
+    with torch.enable_grad():
+        shift = best_offset(torch.cat(logits), {"depth": torch.cat(depth), "valid": torch.cat(valid)}, profile.si_lambda,
+                            profile.grad_weight_per_image)
+    copy = deepcopy(model)
+    copy.decoder.shift(shift)
+    return copy, shift
+
+
 @dataclass
 class _Job:
     """One model's training: the net, its optimizer and schedule, its data and where its files go."""
@@ -381,6 +456,8 @@ class _Job:
     train_ds: SequenceDataset
     val_ds: SequenceDataset
     val_indices: list[int]
+    fit_ds: Optional[SequenceDataset]  # the training samples of the offset's fit (offset_samples), if any
+    fit_indices: list[int]
 
 
 @dataclass
@@ -436,7 +513,7 @@ def _prepare(name: str, profile: Profile, data_root: Path, out: Path, seed: int,
     if len(train_ds) == 0 or len(val_ds) == 0:
         raise DatasetError(f"{data_root}: no training or validation sample of {profile.sequence_length} packages; render longer sequences")
     return _Job(name, profile, seed, out, device, model, optimizer, _lr_schedule(optimizer, profile), train_ds, val_ds,
-                validation_indices(len(val_ds), profile.val_samples))
+                validation_indices(len(val_ds), profile.val_samples), *offset_samples(profile, data_root, model.event_input, seed))
 
 
 def _resume(job: _Job, run_dir: Path) -> _Standing:
@@ -493,13 +570,18 @@ def _validate(job: _Job, standing: _Standing) -> dict[str, float]:
     """Validation loss and abs rel now (their means over the samples); a new lowest of the profile's
     ``select_on`` becomes the selection and is written to ``best.pt``."""
     step = standing.iteration
-    scores = {name: float(np.mean(v)) for name, v in validation_scores(job.model, job.val_ds, job.val_indices, job.profile,
+    model, offset = job.model, None
+    if job.fit_ds is not None:
+        model, offset = calibrated(job.model, job.fit_ds, job.fit_indices, job.profile, job.device)
+    scores = {name: float(np.mean(v)) for name, v in validation_scores(model, job.val_ds, job.val_indices, job.profile,
                                                                         job.device).items()}
     val = scores[job.profile.select_on]
     if val < standing.best_val:
         standing.best_val, standing.best_iteration = val, step
-        _save_ramnet(job.model, job.out / BEST_NAME, {"iteration": step, "val_loss": scores["loss"], "val_abs_rel": scores["abs_rel"],
-                                                      "seed": job.seed})
+        extra = {"iteration": step, "val_loss": scores["loss"], "val_abs_rel": scores["abs_rel"], "seed": job.seed}
+        _save_ramnet(model, job.out / BEST_NAME, extra if offset is None else {**extra, "offset_shift": offset})
+    if offset is not None:
+        scores["offset"] = offset
     return scores
 
 
@@ -537,6 +619,8 @@ def _iterate(job: _Job, standing: _Standing, run_dir: Path, stop_after: Optional
             if step % profile.val_every == 0 or step == profile.iterations:
                 scores = _validate(job, standing)
                 record.update(val_loss=scores["loss"], val_abs_rel=scores["abs_rel"])
+                if "offset" in scores:
+                    record["offset_shift"] = scores["offset"]
                 if writer is not None:
                     writer.add_scalar("loss/val", scores["loss"], step)
                     writer.add_scalar("abs_rel/val", scores["abs_rel"], step)

@@ -9,7 +9,8 @@ Usage:
 The model trains exactly as ``benchmark run`` trains it (:func:`benchmark.train.train_model`, the
 profile's settings with ``--set`` overrides and ``--iterations``), stopped every ``--every``
 iterations as if interrupted and resumed from its ``last.pt`` (the same weights as an uninterrupted
-run: tests/test_benchmark_train.py). At each stop the weights are streamed over the **validation**
+run: tests/test_benchmark_train.py). At each stop the weights (the prediction's offset calibrated as
+the run's validation calibrates it, where the profile says: ``benchmark.train.calibrated``) are streamed over the **validation**
 recordings as the test recordings are in the report (:func:`benchmark.evaluate.evaluate`, frames at
 5 Hz), never over the test ones: issue 22 chooses the recipe on validation data alone. Each line of
 ``--out`` (JSON) holds the iteration, the mean training loss since the previous line, the selection's
@@ -36,7 +37,7 @@ import torch
 from benchmark.evaluate import evaluate, mean_log_depth
 from benchmark.metrics import BAND_NAMES
 from benchmark.profiles import get_profile
-from benchmark.train import LAST_NAME, model_dir, train_model
+from benchmark.train import LAST_NAME, build, calibrated, model_dir, offset_samples, train_model
 from eventsim.formats.manifest import load_manifest
 from ramnet.checkpoint import load_state
 from ramnet.datasets import sequence_keys
@@ -148,6 +149,7 @@ def main() -> None:
     a.out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
     history = model_dir(run_dir, a.model, a.seed) / "history.jsonl"
+    fit_ds, fit_indices = offset_samples(profile, a.data, build(a.model, profile, a.seed).event_input, a.seed)
     for stop in range(a.every, a.iterations + 1, a.every):
         t0 = time.perf_counter()
         train_model(a.model, profile, a.data, run_dir, seed=a.seed, device="cpu", stop_after=stop, progress=False)
@@ -155,6 +157,8 @@ def main() -> None:
         lines = [json.loads(line) for line in history.read_text().splitlines()]
         recent = [r for r in lines if stop - a.every < r["iteration"] <= stop]
         model = _load(run_dir, a.model, a.seed, profile)
+        if fit_ds is not None:  # the net as its validation saw it (benchmark.train.calibrated)
+            model = calibrated(model, fit_ds, fit_indices, profile, torch.device("cpu"))[0].eval()
         t0 = time.perf_counter()
         row = {"iteration": stop, "train_loss": sum(r["loss"] for r in recent) / len(recent),
                "val_loss": recent[-1].get("val_loss"), "train_s": train_s,
@@ -172,8 +176,6 @@ def main() -> None:
 
 def _load(run_dir: Path, name: str, seed: int, profile) -> torch.nn.Module:
     """The net of ``last.pt`` (the weights at the stop), in eval mode."""
-    from benchmark.train import build
-
     model = build(name, profile, seed)
     model.load_state_dict(load_state(model_dir(run_dir, name, seed) / LAST_NAME)["model"])
     return model.eval()

@@ -80,3 +80,8 @@ class Decoder(nn.Module):
         if not 0.0 < log_depth < 1.0:
             raise ValueError(f"start_at: normalised log depth must lie in (0, 1), got {log_depth}")
         self.pred.conv.bias.fill_(float(np.log(log_depth / (1.0 - log_depth))))
+
+    @torch.no_grad()
+    def shift(self, logit: float) -> None:
+        """Add ``logit`` to the prediction conv's bias: every prediction moves by that much before the sigmoid."""
+        self.pred.conv.bias.add_(float(logit))

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 import torch
 
@@ -239,3 +240,61 @@ def test_selection_on_abs_rel_picks_the_lowest_validation_abs_rel(tiny_data, tmp
     assert done["select_on"] == "abs_rel" and done["best_iteration"] == best["iteration"] and done["best_val"] == best["val_abs_rel"]
     assert load_checkpoint(model_dir(tmp_path, "i", 1) / "best.pt")[2]["iteration"] == best["iteration"]
     assert len({r["val_abs_rel"] for r in history}) > 1  # the score moves, so the test can tell
+
+
+# --- the prediction's overall offset fitted on training samples (Profile.offset_fit_samples)
+
+def _offset_batch(noise: float) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Two samples of three packages, two supervised steps: logits = logit(target) + 0.37 (+ noise)."""
+    torch.manual_seed(2)
+    target = torch.rand(2, 3, 1, 12, 16) * 0.8 + 0.1
+    valid = torch.rand(2, 3, 1, 12, 16) > 0.1
+    logits = torch.logit(target).unsqueeze(2).expand(2, 3, 2, 1, 12, 16) + 0.37 + noise * torch.randn(2, 3, 2, 1, 12, 16)
+    return logits, {"depth": target, "valid": valid}
+
+
+def test_best_offset_undoes_a_known_offset():
+    from benchmark.train import best_offset
+
+    logits, batch = _offset_batch(noise=0.0)
+    assert best_offset(logits, batch, si_lambda=0.5, grad_weight=2.0) == pytest.approx(-0.37, abs=1e-6)
+
+
+def test_best_offset_is_the_minimum_of_the_loss_on_a_fine_grid():
+    """Against a plain search: the training loss at 4,001 offsets, its lowest within one grid step."""
+    from benchmark.train import best_offset
+
+    logits, batch = _offset_batch(noise=0.6)
+    got = best_offset(logits, batch, si_lambda=0.5, grad_weight=2.0)
+    grid = torch.linspace(-2.0, 2.0, 4001)
+    losses = [float(ramnet.sequence_loss(torch.sigmoid(logits + d), batch["depth"], batch["valid"], num_supervised_steps=2,
+                                         grad_weight=2.0, n_lambda=0.5)) for d in grid]
+    assert abs(got - float(grid[int(np.argmin(losses))])) <= 1e-3
+    assert abs(got + 0.37) > 0.01  # the noise moves the optimum: the grid decides, not the known offset
+
+
+def test_calibrated_copy_holds_the_training_samples_best_offset(tiny_data, tmp_path):
+    """Training goes on from the uncalibrated weights (the copy is what validation scores and best.pt keeps);
+    the last validation's shift is found again from last.pt, the copy calibrated again moves by nothing,
+    and a copy pushed by 0.5 comes back by 0.5; the history and best.pt record the shifts."""
+    from benchmark.train import _prepare, calibrated, model_dir, train_model
+    from ramnet.checkpoint import load_checkpoint
+
+    profile = _small(iterations=4, val_every=2, checkpoint_every=2, offset_fit_samples=2)
+    train_model("i", profile, tiny_data, tmp_path, seed=0, progress=False)
+    folder = model_dir(tmp_path, "i", 0)
+    history = [json.loads(line) for line in (folder / "history.jsonl").read_text().splitlines()]
+    shifts = {r["iteration"]: r["offset_shift"] for r in history if "offset_shift" in r}
+    assert list(shifts) == [2, 4] and all(shifts.values())
+    best = load_checkpoint(folder / "best.pt")[2]
+    assert best["offset_shift"] == shifts[best["iteration"]]
+    job = _prepare("i", profile, tiny_data, tmp_path / "again", 0, torch.device("cpu"))
+    job.model.load_state_dict(torch.load(folder / "last.pt", weights_only=True)["model"])
+    assert len(job.fit_indices) == 2
+    bias = job.model.decoder.pred.conv.bias.clone()
+    copy, shift = calibrated(job.model, job.fit_ds, job.fit_indices, profile, torch.device("cpu"))
+    assert shift == pytest.approx(shifts[4], abs=1e-6) and torch.equal(job.model.decoder.pred.conv.bias, bias)
+    assert torch.allclose(copy.decoder.pred.conv.bias, bias + shift)
+    assert abs(calibrated(copy, job.fit_ds, job.fit_indices, profile, torch.device("cpu"))[1]) < 1e-3
+    copy.decoder.shift(0.5)
+    assert calibrated(copy, job.fit_ds, job.fit_indices, profile, torch.device("cpu"))[1] == pytest.approx(-0.5, abs=1e-3)
