@@ -14,6 +14,8 @@ validation loss (``val_samples`` samples every ``val_step`` packages of the vali
 5, full frames, no flip), evaluated every ``val_every`` iterations and at the end; or, with
 ``Profile.select_on`` "abs_rel" (the quick profile), the lowest abs rel on the same samples at their
 frame times: the loss is nearly blind to the overall scale that abs rel measures (README, "Training schedule").
+With ``Profile.offset_fit_samples`` (the quick profile) each validation scores, and ``best.pt`` keeps, a copy
+of the net with its prediction's overall offset fitted on that many training samples (:func:`calibrated`).
 
 Execution (:mod:`ramnet.execution`, ``Profile.precision``, ``channels_last``, ``loader_workers``):
 device "auto" is CUDA where torch sees one; bf16 autocast and channels-last change how, not what, is
@@ -375,7 +377,7 @@ def _supervised(model: torch.nn.Module, predictions: torch.Tensor) -> torch.Tens
 def best_offset(logits: torch.Tensor, batch: dict[str, torch.Tensor], si_lambda: float, grad_weight: float,
                 bound: float = 4.0, steps: int = 30) -> float:
     """The offset d that minimises the training loss of ``sigmoid(logits + d)`` on ``batch``: bisection on the
-    loss's derivative in d over [-bound, bound] (the loss is smooth and, in d, has one minimum there).
+    loss's slope in d over [-bound, bound], to where it turns from falling to rising (an end if it never does).
 
     ``logits``: (N, L, S, 1, H, W), the supervised predictions before their sigmoid.
     """
