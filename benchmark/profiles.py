@@ -131,10 +131,11 @@ class Profile:
     # normalised log depth (the best constant under the loss), so the scale starts right
     # (ramnet.decoder.Decoder.start_at; README, "Training schedule")
     start_at_mean_depth: bool = False
-    # before each validation, the prediction's overall offset (the bias before its sigmoid) is set to
-    # the one that minimises the training loss on this many training samples (full frames, no flip),
-    # the rest of the net fixed: the one direction the loss barely weighs and batch-2 steps push
-    # around (:func:`benchmark.train.fit_offset`; README, "Training schedule"). 0: never, as released.
+    # before each validation, a copy of the net gets the prediction's overall offset (the bias before its
+    # sigmoid) that minimises the training loss on the scored pixels of this many training samples (full
+    # frames, no flip), the rest of the net fixed; validation scores the copy and best.pt keeps it: the one
+    # direction the loss barely weighs and batch-2 steps push around (:func:`benchmark.train.calibrated`;
+    # README, "Training schedule"). 0: never, as released.
     offset_fit_samples: int = 0
     # the multi-scale gradient term: weight 0.25 (released config "grad_loss"), reduced over the batch
     # by "sum" as the released model/loss.py or by "mean" as the paper's Eq. 7-8 (grad_weight_per_image)
@@ -280,7 +281,8 @@ PROFILES: dict[str, Profile] = {
         # checkpoint (median depth ratio 0.5-3) while the layout holds; the loss barely sees it, abs rel does
         select_on="abs_rel",
         # measured (README, Training schedule): the offset fitted on 20 training samples before each validation held
-        # the validation scale at 1.1-1.3 where it swung 0.7-2.5 (I, RAM Net, E+I on the validation recordings)
+        # the validation scale at 0.98-1.33 from iteration 100 where it swung 0.65-1.89 (I, RAM Net, E+I on the
+        # validation recordings; docs/benchmark/diagnosis.md)
         offset_fit_samples=20,
         threads=1,
         train_workers=2,

@@ -42,7 +42,7 @@ learning rate), ``done.json``; TensorBoard logs in ``RUN_DIR/tensorboard/<name>/
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from copy import deepcopy
 from dataclasses import dataclass
 from pathlib import Path
@@ -356,17 +356,24 @@ def validation_scores(model: torch.nn.Module, ds: SequenceDataset, indices: list
     """Each validation sample ``indices`` (full frames, no flip) scored in eval mode: ``loss``, the training
     loss of a batch of one (the gradient term weighted per image as in training), and ``abs_rel`` at its
     frame times (:func:`_frame_abs_rel`)."""
-    model.eval()
-    batches = _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device)
     scores: dict[str, list[float]] = {"loss": [], "abs_rel": []}
-    for batch in batches:
+    for batch, predictions in _each_sample(model, ds, indices, profile, device):
+        scores["loss"].append(float(_predictions_loss(model, predictions, batch, profile.si_lambda, profile.grad_weight_per_image)))
+        scores["abs_rel"].append(_frame_abs_rel(predictions, batch, ds.depth_encoding))
+    return scores
+
+
+def _each_sample(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], profile: Profile,
+                 device: torch.device) -> Iterator[tuple[dict[str, torch.Tensor], torch.Tensor]]:
+    """(batch, predictions) of each sample ``indices`` of ``ds`` alone, on ``device``, the model in eval mode
+    until the last one (then back in training mode): the pass of :func:`validation_scores` and :func:`calibrated`."""
+    model.eval()
+    for batch in _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device):
         batch = _to(batch, device)
         with autocast(device, profile.precision):
             predictions = run_model(model, batch)
-        scores["loss"].append(float(_predictions_loss(model, predictions, batch, profile.si_lambda, profile.grad_weight_per_image)))
-        scores["abs_rel"].append(_frame_abs_rel(predictions, batch, ds.depth_encoding))
+        yield batch, predictions
     model.train()
-    return scores
 
 
 def _supervised(model: torch.nn.Module, predictions: torch.Tensor) -> torch.Tensor:
@@ -424,17 +431,11 @@ def calibrated(model: torch.nn.Module, ds: SequenceDataset, indices: list[int], 
     max depth, where the sigmoid saturates, it is predicted short by a net this young and would pull
     the offset, and with it every scored pixel, too far.
     """
-    model.eval()
     logits, depth, valid = [], [], []
-    batches = _loader(_Batches(ds, [[(0, i)] for i in indices]), list(range(len(indices))), profile.loader_workers, device)
-    for batch in batches:
-        batch = _to(batch, device)
-        with autocast(device, profile.precision):
-            predictions = _supervised(model, run_model(model, batch)).float()
-        logits.append(torch.logit(predictions, eps=1e-6))
+    for batch, predictions in _each_sample(model, ds, indices, profile, device):
+        logits.append(torch.logit(_supervised(model, predictions).float(), eps=1e-6))
         depth.append(batch["depth"])
         valid.append(batch["valid"] & (batch["depth"] < 1.0))  # normalised log depth 1: the max depth, the sky
-    model.train()
     with torch.enable_grad():
         shift = best_offset(torch.cat(logits), {"depth": torch.cat(depth), "valid": torch.cat(valid)}, profile.si_lambda,
                             profile.grad_weight_per_image)

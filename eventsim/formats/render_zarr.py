@@ -416,7 +416,8 @@ class RenderWriter:
     def add_label(self, t_us: int, rgb: np.ndarray, depth_m: np.ndarray, semantic: np.ndarray) -> None:
         """One label frame: rgb (H, W, 3) uint8, z-depth (H, W) float32 metres, class ids (H, W) uint8.
 
-        Depth is stored rounded to DEPTH_KEEPBITS mantissa bits (the file's ``depth_rel_error``).
+        Depth is stored rounded to DEPTH_KEEPBITS mantissa bits where max_depth_m survives the rounding, else
+        lossless (:func:`_depth_codecs`; the file's ``depth_rel_error`` says which).
         """
         self._arrays["label_t_us"].append(np.int64(t_us))
         self._arrays["rgb"].append(rgb)

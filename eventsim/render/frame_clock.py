@@ -30,8 +30,8 @@ __all__ = ["LOG_EPS", "DEFAULT_QUANTILE", "MAX_GROWTH", "log_table", "change_rat
            "next_frame_step", "FixedClock", "AdaptiveClock", "adaptive_frame_steps"]
 
 # The converter's default eps (eventsim.convert.config.ConvertConfig.log_eps; a test checks they
-# agree): the render stage does not import the converter, and the frame times must not depend on
-# the options of a later `eventsim convert`, or rendering with and without --events would differ.
+# agree), fixed here: the frame times must not depend on the options of a later `eventsim convert`,
+# or rendering with and without --events would differ.
 LOG_EPS = 1e-3
 # A high quantile rather than the max of the per-pixel rates: the max follows one pixel, and one
 # pixel changing by a lot is common and says little about the rest of the image (a pole or a
@@ -47,8 +47,11 @@ MAX_GROWTH = 2.0
 
 
 def log_table(log_eps: float = LOG_EPS) -> np.ndarray:
-    """L = log(g / 255 + eps) for each gray level g = 0..255: (256,) float64, the converter's display mapping."""
-    return np.log(np.arange(256, dtype=np.float64) / 255.0 + float(log_eps))
+    """L = log(g / 255 + eps) for each gray level g = 0..255: (256,) float64, the converter's display mapping
+    (:func:`eventsim.convert.esim.log_lut`, imported here: only an adaptive render loads the event kernel's module)."""
+    from eventsim.convert.esim import log_lut
+
+    return log_lut(log_eps, "display")
 
 
 def change_rate(prev_gray: np.ndarray, gray: np.ndarray, dt_steps: int, *, quantile: float, lut: np.ndarray) -> float:
